@@ -1,0 +1,1 @@
+//! Edgebreaker (CLERS) connectivity coding.

@@ -1,0 +1,1 @@
+//! Mesh deblocking (section 3 of the paper).

@@ -1,0 +1,1 @@
+//! The glTF layer: reads animations from glTF documents and writes them back.

@@ -1,0 +1,1 @@
+//! Error measures: KG, STED, vertex errors, bpfv.
