@@ -1,5 +1,169 @@
-//! The clustered Coddyac codec. Works on [`crate::animation::Animation`] and on bytes;
-//! knows nothing of glTF or files.
+//! The clustered Coddyac codec (section 2 of the paper). Works on
+//! [`crate::animation::Animation`] and on bytes; knows nothing of glTF or files.
+//!
+//! Stages, each with its mirrored decoder: [`layout`] (welding and corner map),
+//! [`connectivity`] (Edgebreaker), [`cluster`] (L1 k-means of trajectories, labels),
+//! [`pca`] (per-cluster basis, N by equation 3), [`basis`] (COBRA-style basis coding),
+//! [`features`] (parallelogram-predicted feature vectors), [`entropy`] (adaptive range
+//! coding), inside the container of [`stream`].
 
+pub mod basis;
+pub mod cluster;
 pub mod connectivity;
+mod decoder;
+mod encoder;
 pub mod entropy;
+mod error;
+pub mod features;
+pub mod layout;
+pub mod params;
+pub mod pca;
+pub mod stream;
+
+pub use encoder::{EncodeReport, Encoded};
+pub use error::{CodecError, ErrorKind};
+pub use params::{Params, Quality};
+
+use crate::animation::Animation;
+use basis::ClusterBasis;
+use serde::Serialize;
+use std::ops::Range;
+use stream::ByteReader;
+
+/// Hard limits of the format (a stream above them is refused).
+pub const MAX_VERTICES: u32 = 1 << 24;
+pub const MAX_FRAMES: u32 = 1 << 20;
+pub const MAX_CLUSTERS: u32 = 1024;
+pub const MAX_SEGMENT_FRAMES: u32 = 4096;
+pub const MAX_BASIS: usize = 3 * MAX_SEGMENT_FRAMES as usize;
+
+/// Limits a decoder applies to what a stream may ask for.
+#[derive(Clone, Debug)]
+pub struct Limits {
+    pub max_vertices: u32,
+    pub max_triangles: u32,
+    pub max_frames: u32,
+    /// Bounds the decoded output: vertices × frames.
+    pub max_vertex_frames: u64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits { max_vertices: MAX_VERTICES, max_triangles: 1 << 26, max_frames: MAX_FRAMES, max_vertex_frames: 1 << 28 }
+    }
+}
+
+/// A decoded stream.
+#[derive(Clone, Debug)]
+pub struct Decoded {
+    /// Frames and triangles in the input's vertex layout.
+    pub animation: Animation,
+    /// Cluster of each vertex (input layout).
+    pub labels: Vec<u32>,
+    /// Input vertex → welded vertex (vertices with identical trajectories share one).
+    pub welded_of: Vec<u32>,
+    /// The triangles over welded vertices: the mesh that geometry work (deblocking) uses.
+    pub welded_triangles: Vec<[u32; 3]>,
+}
+
+/// Bytes of each section of a stream.
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+pub struct SectionSizes {
+    pub header: usize,
+    pub times: usize,
+    pub connectivity: usize,
+    pub labels: usize,
+    pub basis: usize,
+    pub features: usize,
+    pub deblock: usize,
+}
+
+/// Encodes an animation into a stream.
+pub fn encode(anim: &Animation, params: &Params) -> Result<Vec<u8>, CodecError> {
+    encoder::encode(anim, params).map(|e| e.bytes)
+}
+
+/// Encodes an animation and reports what went where.
+pub fn encode_with_report(anim: &Animation, params: &Params) -> Result<Encoded, CodecError> {
+    encoder::encode(anim, params)
+}
+
+/// Decodes a stream with the default limits.
+pub fn decode(bytes: &[u8]) -> Result<Decoded, CodecError> {
+    decoder::decode(bytes, &Limits::default())
+}
+
+/// Decodes a stream with explicit limits.
+pub fn decode_with_limits(bytes: &[u8], limits: &Limits) -> Result<Decoded, CodecError> {
+    decoder::decode(bytes, limits)
+}
+
+/// The fixed fields of the HEAD section.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct Header {
+    pub vertices: u32,
+    pub frames: u32,
+    pub clusters: u32,
+    pub segment_frames: u32,
+    pub feature_step: f32,
+}
+
+impl Header {
+    fn write(&self, out: &mut Vec<u8>) {
+        for v in [self.vertices, self.frames, self.clusters, self.segment_frames] {
+            stream::put_u32(out, v);
+        }
+        stream::put_f32(out, self.feature_step);
+    }
+
+    fn read(r: &mut ByteReader) -> Result<Header, CodecError> {
+        Ok(Header { vertices: r.u32()?, frames: r.u32()?, clusters: r.u32()?, segment_frames: r.u32()?, feature_step: r.f32()? })
+    }
+}
+
+/// The frame ranges of the segments.
+pub(crate) fn segments(frames: usize, segment_frames: usize) -> impl Iterator<Item = Range<usize>> {
+    let s = segment_frames.max(1);
+    (0..frames.div_ceil(s)).map(move |i| i * s..((i + 1) * s).min(frames))
+}
+
+/// Writes the decoded trajectories of one segment into `out` (frame-major over coded
+/// vertices): per cluster one matrix product, basis (D × N) times feature vectors (N × n).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn reconstruct(
+    bases: &[ClusterBasis],
+    members: &[Vec<usize>],
+    features: &[Vec<i32>],
+    step: f64,
+    range: Range<usize>,
+    _frames: usize,
+    coded: usize,
+    out: &mut [f32],
+) {
+    use rayon::prelude::*;
+    let blocks: Vec<nalgebra::DMatrix<f64>> = bases
+        .par_iter()
+        .zip(members.par_iter())
+        .map(|(b, m)| {
+            let n = b.basis.ncols();
+            let q = nalgebra::DMatrix::from_fn(n, m.len(), |j, i| features[m[i]][j] as f64 * step);
+            let mut t = &b.basis * q;
+            for mut col in t.column_iter_mut() {
+                for (x, a) in col.iter_mut().zip(&b.mean) {
+                    *x += a;
+                }
+            }
+            t
+        })
+        .collect();
+    for (t, m) in blocks.iter().zip(members) {
+        for (i, &kk) in m.iter().enumerate() {
+            for (s, fr) in range.clone().enumerate() {
+                let dst = (fr * coded + kk) * 3;
+                for c in 0..3 {
+                    out[dst + c] = t[(3 * s + c, i)] as f32;
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,193 @@
+//! The decoder: stream → frames, triangles and cluster labels. Mirrors `encoder.rs`.
+//! Safe on untrusted bytes: every count is checked against limits and against the
+//! bytes present before anything is allocated.
+
+use super::basis::{self, BasisModels, ClusterBasis};
+use super::connectivity::{self, Predictor};
+use super::entropy::RangeDecoder;
+use super::error::{CodecError, ErrorKind};
+use super::features::{self, FeatureModels, SegmentGeometry};
+use super::layout;
+use super::stream::{self, tag, tag_name, ByteReader, Section};
+use super::{segments, Decoded, Header, Limits};
+use crate::animation::{Animation, Source};
+
+fn expect<'a>(sections: &[Section<'a>], i: usize, t: [u8; 4]) -> Result<Section<'a>, CodecError> {
+    match sections.get(i) {
+        Some(s) if s.tag == t => Ok(*s),
+        other => Err(CodecError::new(
+            ErrorKind::MissingSection { expected: tag_name(t), found: other.map(|s| tag_name(s.tag)) },
+            "stream",
+            other.map(|s| s.offset.saturating_sub(8)).unwrap_or(0),
+        )),
+    }
+}
+
+/// Checks a count against a limit.
+fn limit(section: &Section, what: &'static str, value: u64, max: u64) -> Result<(), CodecError> {
+    if value > max {
+        return Err(CodecError::new(ErrorKind::LimitExceeded { what, value, limit: max }, &tag_name(section.tag), section.offset));
+    }
+    Ok(())
+}
+
+pub fn decode(bytes: &[u8], limits: &Limits) -> Result<Decoded, CodecError> {
+    let sections = stream::parse(bytes)?;
+    let head = expect(&sections, 0, tag::HEADER)?;
+    let mut r = ByteReader::new(&head, "HEAD");
+    let header = Header::read(&mut r)?;
+    r.finish()?;
+    let (v, f) = (header.vertices as usize, header.frames as usize);
+    limit(&head, "vertices", v as u64, limits.max_vertices as u64)?;
+    limit(&head, "frames", f as u64, limits.max_frames as u64)?;
+    limit(&head, "clusters", header.clusters as u64, super::MAX_CLUSTERS as u64)?;
+    limit(&head, "vertex-frames", (v as u64) * (f as u64), limits.max_vertex_frames)?;
+    if f == 0 || v == 0 || header.clusters == 0 || header.segment_frames == 0 {
+        return Err(CodecError::corrupt("HEAD", head.offset, "zero vertices, frames, clusters or segment length"));
+    }
+    limit(&head, "segment frames", header.segment_frames as u64, super::MAX_SEGMENT_FRAMES as u64)?;
+    if !(header.feature_step.is_finite() && header.feature_step > 0.0) {
+        return Err(CodecError::corrupt("HEAD", head.offset, "feature step must be finite and positive"));
+    }
+    let k = header.clusters as usize;
+
+    let times_section = expect(&sections, 1, tag::TIMES)?;
+    let mut r = ByteReader::new(&times_section, "TIME");
+    let count = r.u32()? as usize;
+    if count != f {
+        return Err(r.error(ErrorKind::Corrupt(format!("{count} frame times for {f} frames"))));
+    }
+    if times_section.payload.len() != 4 + 4 * f {
+        return Err(r.error(ErrorKind::Truncated { needed: 4 * f, available: times_section.payload.len() - 4 }));
+    }
+    let times: Vec<f32> = (0..f).map(|_| r.f32()).collect::<Result<_, _>>()?;
+    r.finish()?;
+
+    // Connectivity and layout.
+    let conn_section = expect(&sections, 2, tag::CONNECTIVITY)?;
+    let cerr = |s: String| CodecError::corrupt("CONN", conn_section.offset, s);
+    let mut dec = RangeDecoder::new(conn_section.payload);
+    let welded_of = layout::decode_welding(&mut dec, limits.max_vertices).map_err(cerr)?;
+    if welded_of.len() != v {
+        return Err(cerr(format!("welding map has {} vertices, header says {v}", welded_of.len())));
+    }
+    let welded_count = welded_of.iter().map(|&w| w as usize + 1).max().unwrap_or(0);
+    let conn = connectivity::decode(
+        &mut dec,
+        &connectivity::Limits { max_vertices: limits.max_vertices, max_triangles: limits.max_triangles },
+    )
+    .map_err(|e| cerr(e.to_string()))?;
+    let coded = conn.coded_vertex_count();
+    if conn.input_vertex.iter().any(|&w| w as usize >= welded_count) || conn.predictors.len() != coded {
+        return Err(cerr("connectivity refers to vertices beyond the welded mesh".into()));
+    }
+    let mut coded_of_welded = vec![u32::MAX; welded_count];
+    for (kk, &w) in conn.input_vertex.iter().enumerate() {
+        if coded_of_welded[w as usize] == u32::MAX {
+            coded_of_welded[w as usize] = kk as u32;
+        }
+    }
+    if coded_of_welded.contains(&u32::MAX) {
+        return Err(cerr("a welded vertex is missing from the connectivity".into()));
+    }
+    for (kk, p) in conn.predictors.iter().enumerate() {
+        let ok = match *p {
+            Predictor::None => true,
+            Predictor::Neighbour(j) | Predictor::CopyOf(j) => (j as usize) < kk,
+            Predictor::Parallelogram { left, right, base } => [left, right, base].iter().all(|&j| (j as usize) < kk),
+        };
+        if !ok {
+            return Err(cerr(format!("vertex {kk}: predictor refers to a later vertex")));
+        }
+    }
+    let welded_triangles = conn.input_triangles();
+    let identity = welded_of.iter().enumerate().all(|(i, &w)| w as usize == i);
+    let triangles = if identity {
+        welded_triangles.clone()
+    } else {
+        layout::decode_corners(&mut dec, &welded_of, &welded_triangles).map_err(cerr)?
+    };
+    if dec.overrun() {
+        return Err(cerr("connectivity data ends early".into()));
+    }
+
+    // Labels.
+    let label_section = expect(&sections, 3, tag::LABELS)?;
+    let mut dec = RangeDecoder::new(label_section.payload);
+    let labels = features::decode_labels(&mut dec, &conn.predictors, k)
+        .map_err(|s| CodecError::corrupt("LABL", label_section.offset, s))?;
+
+    // Bases and features, segment by segment.
+    let basis_section = expect(&sections, 4, tag::BASIS)?;
+    let feature_section = expect(&sections, 5, tag::FEATURES)?;
+    let mut basis_dec = RangeDecoder::new(basis_section.payload);
+    let mut basis_models = BasisModels::default();
+    let mut feature_dec = RangeDecoder::new(feature_section.payload);
+    let mut feature_models = FeatureModels::default();
+    let step = header.feature_step as f64;
+    let mut coded_positions = vec![0f32; coded * f * 3];
+    let mut members: Vec<Vec<usize>> = vec![Vec::new(); k];
+    for kk in 0..coded {
+        if !matches!(conn.predictors[kk], Predictor::CopyOf(_)) {
+            members[labels[kk] as usize].push(kk);
+        }
+    }
+    for range in segments(f, header.segment_frames as usize) {
+        let dim = 3 * range.len();
+        let mean_step = step / (dim as f64).sqrt();
+        let mut bases: Vec<ClusterBasis> = Vec::with_capacity(k);
+        for _ in 0..k {
+            let q = basis::decode(&mut basis_dec, &mut basis_models, dim, dim.min(super::MAX_BASIS))
+                .map_err(|s| CodecError::corrupt("BASE", basis_section.offset + basis_dec.position(), s))?;
+            bases.push(q.dequantise(mean_step));
+        }
+        let mut geometry = SegmentGeometry::new(&conn.predictors, &labels, &bases, step);
+        for kk in 0..coded {
+            geometry.decode_vertex(&mut feature_dec, &mut feature_models, kk).ok_or_else(|| {
+                CodecError::corrupt("FEAT", feature_section.offset + feature_dec.position(), format!("vertex {kk}: bad feature residual"))
+            })?;
+            if feature_dec.overrun() {
+                return Err(CodecError::new(
+                    ErrorKind::Truncated { needed: feature_section.payload.len() + 1, available: feature_section.payload.len() },
+                    "FEAT",
+                    feature_section.offset,
+                ));
+            }
+        }
+        super::reconstruct(&bases, &members, &geometry.features, step, range.clone(), f, coded, &mut coded_positions);
+    }
+    if basis_dec.overrun() {
+        return Err(CodecError::corrupt("BASE", basis_section.offset, "basis data ends early"));
+    }
+    if sections.len() > 6 {
+        return Err(CodecError::corrupt("stream", sections[6].offset, format!("unexpected section {}", tag_name(sections[6].tag))));
+    }
+
+    // Back to the input layout.
+    let mut positions = vec![0f32; v * f * 3];
+    for fr in 0..f {
+        for i in 0..v {
+            let kk = features::root(&conn.predictors, coded_of_welded[welded_of[i] as usize] as usize);
+            let src = (fr * coded + kk) * 3;
+            let dst = (fr * v + i) * 3;
+            positions[dst..dst + 3].copy_from_slice(&coded_positions[src..src + 3]);
+        }
+    }
+    let mut input_labels = vec![0u32; v];
+    for i in 0..v {
+        input_labels[i] = labels[coded_of_welded[welded_of[i] as usize] as usize];
+    }
+    Ok(Decoded {
+        animation: Animation {
+            vertex_count: v,
+            frame_count: f,
+            positions,
+            triangles,
+            times,
+            source: Source { layout: "coddyac stream".into(), ..Source::default() },
+        },
+        labels: input_labels,
+        welded_of,
+        welded_triangles,
+    })
+}

@@ -1,0 +1,200 @@
+//! Cluster labels and feature vectors (PCA coefficients) along the traversal.
+//!
+//! Labels are predicted from the traversal neighbour and coded as "same" or the label.
+//! Feature vectors are quantised with one step δ and predicted by the parallelogram rule
+//! (equation 2) when the gate triangle's three vertices share the vertex's cluster; the
+//! prediction is exact in the integer domain, so quantisation is closed-loop by
+//! construction. Where the neighbours lie in other clusters, their decoded trajectories
+//! are combined by the same rule and projected into this cluster's basis; with no
+//! neighbour the prediction is zero.
+
+use super::basis::ClusterBasis;
+use super::connectivity::Predictor;
+use super::entropy::{BitModel, IntModel, RangeDecoder, RangeEncoder, SymbolModel};
+
+/// The vertex that holds the geometry of coded vertex `k` (itself, or the vertex it copies).
+pub fn root(predictors: &[Predictor], mut k: usize) -> usize {
+    while let Predictor::CopyOf(j) = predictors[k] {
+        if j as usize >= k {
+            break; // malformed; the decoder rejects this earlier
+        }
+        k = j as usize;
+    }
+    k
+}
+
+fn label_reference(predictors: &[Predictor], k: usize) -> Option<usize> {
+    match predictors[k] {
+        Predictor::Parallelogram { left, .. } => Some(left as usize),
+        Predictor::Neighbour(j) => Some(j as usize),
+        Predictor::None if k > 0 => Some(k - 1),
+        _ => None,
+    }
+}
+
+fn label_bits(k: usize) -> u32 {
+    (usize::BITS - (k.max(2) - 1).leading_zeros()).max(1)
+}
+
+pub fn encode_labels(enc: &mut RangeEncoder, predictors: &[Predictor], labels: &[u32], k: usize) {
+    let mut same = [BitModel::default(); 2];
+    let mut symbol = SymbolModel::new(label_bits(k));
+    for v in 0..predictors.len() {
+        if matches!(predictors[v], Predictor::CopyOf(_)) {
+            continue;
+        }
+        let reference = label_reference(predictors, v).map(|r| labels[root(predictors, r)]);
+        let ctx = matches!(predictors[v], Predictor::Parallelogram { .. }) as usize;
+        if let Some(r) = reference {
+            let hit = r == labels[v];
+            enc.encode_bit(&mut same[ctx], hit);
+            if hit {
+                continue;
+            }
+        }
+        symbol.encode(enc, labels[v]);
+    }
+}
+
+pub fn decode_labels(dec: &mut RangeDecoder, predictors: &[Predictor], k: usize) -> Result<Vec<u32>, String> {
+    let mut same = [BitModel::default(); 2];
+    let mut symbol = SymbolModel::new(label_bits(k));
+    let mut labels = vec![0u32; predictors.len()];
+    for v in 0..predictors.len() {
+        if matches!(predictors[v], Predictor::CopyOf(_)) {
+            labels[v] = labels[root(predictors, v)];
+            continue;
+        }
+        let reference = label_reference(predictors, v).map(|r| labels[root(predictors, r)]);
+        let ctx = matches!(predictors[v], Predictor::Parallelogram { .. }) as usize;
+        if let Some(r) = reference {
+            if dec.decode_bit(&mut same[ctx]) {
+                labels[v] = r;
+                continue;
+            }
+        }
+        let l = symbol.decode(dec);
+        if l as usize >= k {
+            return Err(format!("vertex {v}: cluster label {l} out of range (K = {k})"));
+        }
+        labels[v] = l;
+        if dec.overrun() {
+            return Err("labels end early".into());
+        }
+    }
+    Ok(labels)
+}
+
+const CONTEXTS: usize = 3;
+const COEFFICIENT_BUCKETS: usize = 16;
+
+
+/// Adaptive models for the feature residuals: by predictor kind and coefficient index.
+pub struct FeatureModels {
+    models: Vec<IntModel>,
+}
+
+impl Default for FeatureModels {
+    fn default() -> Self {
+        FeatureModels { models: (0..CONTEXTS * COEFFICIENT_BUCKETS).map(|_| IntModel::new()).collect() }
+    }
+}
+
+impl FeatureModels {
+    fn get(&mut self, ctx: usize, j: usize) -> &mut IntModel {
+        &mut self.models[ctx * COEFFICIENT_BUCKETS + j.min(COEFFICIENT_BUCKETS - 1)]
+    }
+}
+
+/// The state both sides share while walking one segment in stream order.
+pub struct SegmentGeometry<'a> {
+    pub predictors: &'a [Predictor],
+    pub labels: &'a [u32],
+    pub bases: &'a [ClusterBasis],
+    pub step: f64,
+    /// Quantised feature vector of each coded vertex (empty for copies).
+    pub features: Vec<Vec<i32>>,
+}
+
+impl<'a> SegmentGeometry<'a> {
+    pub fn new(predictors: &'a [Predictor], labels: &'a [u32], bases: &'a [ClusterBasis], step: f64) -> Self {
+        SegmentGeometry { predictors, labels, bases, step, features: vec![Vec::new(); predictors.len()] }
+    }
+
+    /// Decoded trajectory of an already coded vertex.
+    fn trajectory(&self, v: usize) -> Vec<f64> {
+        let v = root(self.predictors, v);
+        let b = &self.bases[self.labels[v] as usize];
+        let mut t = b.mean.clone();
+        for (j, &q) in self.features[v].iter().enumerate() {
+            let c = q as f64 * self.step;
+            for (x, e) in t.iter_mut().zip(b.basis.column(j).iter()) {
+                *x += c * e;
+            }
+        }
+        t
+    }
+
+    fn project(&self, cluster: usize, trajectory: &[f64]) -> Vec<i32> {
+        let b = &self.bases[cluster];
+        (0..b.projector.nrows())
+            .map(|j| {
+                let c: f64 = b.projector.row(j).iter().zip(trajectory.iter().zip(&b.mean)).map(|(p, (t, m))| p * (t - m)).sum();
+                quantise(c / self.step)
+            })
+            .collect()
+    }
+
+    /// Prediction context and predicted quantised feature vector of vertex `v`.
+    fn predict(&self, v: usize) -> (usize, Vec<i32>) {
+        let c = self.labels[v];
+        let n = self.bases[c as usize].basis.ncols();
+        let same = |u: u32| self.labels[root(self.predictors, u as usize)] == c;
+        let q = |u: u32| &self.features[root(self.predictors, u as usize)];
+        match self.predictors[v] {
+            Predictor::Parallelogram { left, right, base } if same(left) && same(right) && same(base) => {
+                let p = (0..n).map(|j| q(left)[j].wrapping_add(q(right)[j]).wrapping_sub(q(base)[j])).collect();
+                (0, p)
+            }
+            Predictor::Parallelogram { left, right, base } => {
+                if let Some(&u) = [left, right].iter().find(|&&u| same(u)) {
+                    return (1, q(u).clone());
+                }
+                let (l, r, b) = (self.trajectory(left as usize), self.trajectory(right as usize), self.trajectory(base as usize));
+                let t: Vec<f64> = l.iter().zip(&r).zip(&b).map(|((x, y), z)| x + y - z).collect();
+                (1, self.project(c as usize, &t))
+            }
+            Predictor::Neighbour(u) if same(u) => (1, q(u).clone()),
+            Predictor::Neighbour(u) => (1, self.project(c as usize, &self.trajectory(u as usize))),
+            _ => (2, vec![0; n]),
+        }
+    }
+
+    pub fn encode_vertex(&mut self, enc: &mut RangeEncoder, models: &mut FeatureModels, v: usize, features: Vec<i32>) {
+        if matches!(self.predictors[v], Predictor::CopyOf(_)) {
+            return;
+        }
+        let (ctx, p) = self.predict(v);
+        for (j, (&x, &y)) in features.iter().zip(&p).enumerate() {
+            models.get(ctx, j).encode_signed(enc, x.wrapping_sub(y));
+        }
+        self.features[v] = features;
+    }
+
+    pub fn decode_vertex(&mut self, dec: &mut RangeDecoder, models: &mut FeatureModels, v: usize) -> Option<()> {
+        if matches!(self.predictors[v], Predictor::CopyOf(_)) {
+            return Some(());
+        }
+        let (ctx, p) = self.predict(v);
+        let mut f = Vec::with_capacity(p.len());
+        for (j, &y) in p.iter().enumerate() {
+            f.push(models.get(ctx, j).decode_signed(dec)?.wrapping_add(y));
+        }
+        self.features[v] = f;
+        Some(())
+    }
+}
+
+pub fn quantise(x: f64) -> i32 {
+    if x.is_finite() { x.round().clamp(-(1 << 30) as f64, (1 << 30) as f64) as i32 } else { 0 }
+}

@@ -1,0 +1,67 @@
+//! Encoder parameters and the quality presets.
+
+use serde::Serialize;
+
+/// What the encoder is asked to do. The decoder needs none of this: what it needs is in the stream.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Params {
+    /// Tolerated average PCA error (equation 3 of the paper): mean absolute trajectory
+    /// error over the average edge length. Each cluster takes the smallest basis size N
+    /// whose error falls under it.
+    pub pca_error: f64,
+    /// Number of clusters K (k-means of trajectories, L1 distance).
+    pub clusters: usize,
+    /// Feature-vector quantisation: step = bounding-box diagonal / 2^bits.
+    pub feature_bits: u8,
+    /// Basis quantisation: the most important basis vector of a cluster is quantised with
+    /// step 2^-bits; less important ones with coarser steps in proportion to their
+    /// coefficients' spread, so that each contributes alike to the error.
+    pub basis_bits: u8,
+    /// Longest segment, in frames; longer clips are cut and coded one segment after another.
+    pub segment_frames: usize,
+    /// Upper bound on the basis size of any cluster.
+    pub max_basis: usize,
+}
+
+/// Named settings for `--quality`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Quality {
+    Low,
+    Medium,
+    High,
+}
+
+impl Quality {
+    pub fn parse(s: &str) -> Option<Quality> {
+        match s {
+            "low" => Some(Quality::Low),
+            "medium" => Some(Quality::Medium),
+            "high" => Some(Quality::High),
+            _ => None,
+        }
+    }
+}
+
+impl Params {
+    pub fn preset(q: Quality) -> Params {
+        let base = Params::default();
+        match q {
+            Quality::Low => Params { pca_error: 0.08, feature_bits: 9, basis_bits: 8, clusters: 12, ..base },
+            Quality::Medium => base,
+            Quality::High => Params { pca_error: 0.01, feature_bits: 12, basis_bits: 11, clusters: 20, ..base },
+        }
+    }
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Params {
+            pca_error: 0.03,
+            clusters: 16,
+            feature_bits: 10,
+            basis_bits: 9,
+            segment_frames: 256,
+            max_basis: 200,
+        }
+    }
+}

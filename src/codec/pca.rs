@@ -1,0 +1,137 @@
+//! Per-cluster trajectory PCA: mean trajectory A, eigenvectors of the autocorrelation
+//! C = S·Sᵀ (or of the smaller Gram matrix SᵀS, which has the same non-zero spectrum),
+//! and the basis size N chosen by equation 3 of the paper.
+
+use nalgebra::{DMatrix, DVector, SymmetricEigen};
+
+/// The PCA of one cluster's trajectories (before quantisation).
+pub struct ClusterPca {
+    /// Mean trajectory A (length D = 3F).
+    pub mean: Vec<f64>,
+    /// Basis vectors E_j as columns (D × N), most important first, orthonormal.
+    pub basis: DMatrix<f64>,
+    /// Root-mean-square of each basis vector's coefficients over the cluster.
+    pub coefficient_rms: Vec<f64>,
+    /// The average PCA error (equation 3) reached with N vectors.
+    pub error: f64,
+}
+
+/// `rows`: the cluster's trajectories, n × D row-major. `edge_length`: the average edge
+/// length l of the animation. Picks the smallest N ≤ `max_basis` whose equation-3 error
+/// is at most `threshold`.
+pub fn cluster_pca(rows: &[f32], dim: usize, edge_length: f64, threshold: f64, max_basis: usize) -> ClusterPca {
+    let n = rows.len() / dim;
+    let mut mean = vec![0f64; dim];
+    for r in rows.chunks(dim) {
+        for (m, &x) in mean.iter_mut().zip(r) {
+            *m += x as f64;
+        }
+    }
+    mean.iter_mut().for_each(|m| *m /= n.max(1) as f64);
+    // S as an n × D matrix (one centred trajectory per row).
+    let s = DMatrix::from_fn(n, dim, |i, d| rows[i * dim + d] as f64 - mean[d]);
+    let scale = 1.0 / (edge_length.max(f64::MIN_POSITIVE) * (n * dim).max(1) as f64);
+    let err_of = |r: &DMatrix<f64>| r.iter().map(|x| x.abs()).sum::<f64>() * scale;
+    let mut residual = s.clone();
+    let mut error = err_of(&residual);
+    let limit = max_basis.min(dim).min(n.saturating_sub(1));
+    if error <= threshold || limit == 0 {
+        return ClusterPca { mean, basis: DMatrix::zeros(dim, 0), coefficient_rms: Vec::new(), error };
+    }
+    let (values, vectors) = principal_directions(&s, limit);
+    let coefficients = &s * &vectors; // n × M
+    let mut chosen = 0;
+    for j in 0..vectors.ncols() {
+        if values[j] <= 1e-18 * values[0].max(1e-300) {
+            break;
+        }
+        let y = coefficients.column(j);
+        let e = vectors.column(j);
+        residual -= &y * e.transpose();
+        chosen = j + 1;
+        error = err_of(&residual);
+        if error <= threshold {
+            break;
+        }
+    }
+    let basis = vectors.columns(0, chosen).into_owned();
+    let coefficient_rms =
+        (0..chosen).map(|j| (coefficients.column(j).norm_squared() / n as f64).sqrt()).collect();
+    ClusterPca { mean, basis, coefficient_rms, error }
+}
+
+/// The top `m` eigenpairs of SᵀS (D × D), computed from whichever of SᵀS and SSᵀ is smaller.
+fn principal_directions(s: &DMatrix<f64>, m: usize) -> (Vec<f64>, DMatrix<f64>) {
+    let (n, dim) = s.shape();
+    let (values, vectors) = if n >= dim {
+        let c = s.transpose() * s;
+        let eig = SymmetricEigen::new(c);
+        let order = descending(&eig.eigenvalues);
+        let vals: Vec<f64> = order.iter().take(m).map(|&i| eig.eigenvalues[i].max(0.0)).collect();
+        let vecs = DMatrix::from_fn(dim, vals.len(), |d, j| eig.eigenvectors[(d, order[j])]);
+        (vals, vecs)
+    } else {
+        let g = s * s.transpose();
+        let eig = SymmetricEigen::new(g);
+        let order = descending(&eig.eigenvalues);
+        let mut vals = Vec::new();
+        let mut cols: Vec<DVector<f64>> = Vec::new();
+        for &i in order.iter().take(m) {
+            let lambda = eig.eigenvalues[i];
+            if lambda <= 0.0 {
+                break;
+            }
+            let v = s.transpose() * eig.eigenvectors.column(i);
+            let norm = v.norm();
+            if norm == 0.0 {
+                break;
+            }
+            vals.push(lambda);
+            cols.push(v / norm);
+        }
+        let vecs = if cols.is_empty() { DMatrix::zeros(dim, 0) } else { DMatrix::from_columns(&cols) };
+        (vals, vecs)
+    };
+    // Fix each vector's sign (largest component positive) so the output is canonical.
+    let mut vectors = vectors;
+    for mut col in vectors.column_iter_mut() {
+        let (imax, _) = col.iter().enumerate().fold((0, 0.0f64), |b, (i, &x)| if x.abs() > b.1 { (i, x.abs()) } else { b });
+        if col[imax] < 0.0 {
+            col.neg_mut();
+        }
+    }
+    (values, vectors)
+}
+
+fn descending(v: &DVector<f64>) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..v.len()).collect();
+    order.sort_by(|&a, &b| v[b].total_cmp(&v[a]).then(a.cmp(&b)));
+    order
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rank_two_data_needs_two_vectors() {
+        // Trajectories a·u + b·w + m: exactly rank 2 around the mean.
+        let dim = 12;
+        let u: Vec<f64> = (0..dim).map(|d| (d as f64 * 0.7).sin()).collect();
+        let w: Vec<f64> = (0..dim).map(|d| (d as f64 * 0.3).cos()).collect();
+        let mut rows = Vec::new();
+        for i in 0..40 {
+            let (a, b) = ((i as f64 * 1.3).sin() * 3.0, (i as f64 * 0.4).cos());
+            for d in 0..dim {
+                rows.push((a * u[d] + b * w[d] + 5.0) as f32);
+            }
+        }
+        let p = cluster_pca(&rows, dim, 1.0, 1e-5, 10);
+        assert_eq!(p.basis.ncols(), 2);
+        assert!(p.error <= 1e-5);
+        // A looser threshold takes fewer vectors, and N obeys equation 3 minimally.
+        let loose = cluster_pca(&rows, dim, 1.0, 0.5, 10);
+        assert!(loose.basis.ncols() <= 1);
+        assert!((p.mean[0] - 5.0 - rows.chunks(dim).map(|r| r[0] as f64 - 5.0).sum::<f64>() / 40.0).abs() < 1e-4);
+    }
+}
