@@ -13,6 +13,7 @@ pub mod codec;
 pub mod deblock;
 pub mod gltf;
 pub mod metrics;
+pub mod samples;
 pub mod seq;
 
 pub use animation::{Animation, Welding};

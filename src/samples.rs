@@ -1,0 +1,248 @@
+//! Small generated animations the project ships: smooth, non-rigid motion (twist, wave,
+//! bend) on clean manifold meshes with consistent orientation, so that clustering and
+//! PCA have something meaningful to do. Deterministic: the same name gives the same bits.
+
+use std::f32::consts::PI;
+
+use crate::animation::{Animation, Source};
+
+/// Names accepted by [`generate`].
+pub const NAMES: &[&str] = &["twisting_bar", "waving_cloth", "bending_tube"];
+
+/// Frames per second of every sample.
+const FPS: f32 = 30.0;
+
+/// The sample called `name`, or None for an unknown name.
+pub fn generate(name: &str) -> Option<Animation> {
+    match name {
+        "twisting_bar" => Some(twisting_bar()),
+        "waving_cloth" => Some(waving_cloth()),
+        "bending_tube" => Some(bending_tube()),
+        _ => None,
+    }
+}
+
+fn animation(name: &str, vertex_count: usize, frame_count: usize, positions: Vec<f32>, triangles: Vec<[u32; 3]>) -> Animation {
+    Animation {
+        vertex_count,
+        frame_count,
+        positions,
+        triangles,
+        times: (0..frame_count).map(|f| f as f32 / FPS).collect(),
+        source: Source {
+            clip_name: Some(name.to_string()),
+            layout: "generated".to_string(),
+            ..Source::default()
+        },
+    }
+}
+
+/// Triangles of a closed tube: `rings` rings of `around` vertices (vertex `j * around + k`),
+/// then a bottom and a top cap centre. Ring points run counter-clockwise in (x, z) seen
+/// the way (cos θ, sin θ) turns, with rings going up the axis, so normals point outward.
+fn tube_triangles(around: usize, rings: usize) -> Vec<[u32; 3]> {
+    let idx = |j: usize, k: usize| (j * around + k % around) as u32;
+    let bottom = (rings * around) as u32;
+    let top = bottom + 1;
+    let mut t = Vec::with_capacity(2 * around * rings);
+    for j in 0..rings - 1 {
+        for k in 0..around {
+            let (a, b, c, d) = (idx(j, k), idx(j, k + 1), idx(j + 1, k + 1), idx(j + 1, k));
+            t.push([a, d, c]);
+            t.push([a, c, b]);
+        }
+    }
+    for k in 0..around {
+        t.push([bottom, idx(0, k), idx(0, k + 1)]);
+        t.push([top, idx(rings - 1, k + 1), idx(rings - 1, k)]);
+    }
+    t
+}
+
+/// A square bar (side 0.2, length 1 along y) twisting back and forth about its axis,
+/// the twist growing from the clamped bottom to the top, with a slight sway.
+fn twisting_bar() -> Animation {
+    let (per_side, rings, frames) = (8usize, 49usize, 48usize);
+    let around = 4 * per_side;
+    let (half, length) = (0.1f32, 1.0f32);
+    // The square's perimeter, corners in the order (cos θ, sin θ) visits them.
+    let corners = [(half, -half), (half, half), (-half, half), (-half, -half)];
+    let section: Vec<(f32, f32)> = (0..around)
+        .map(|k| {
+            let (side, t) = (k / per_side, (k % per_side) as f32 / per_side as f32);
+            let (p, q) = (corners[side], corners[(side + 1) % 4]);
+            (p.0 + t * (q.0 - p.0), p.1 + t * (q.1 - p.1))
+        })
+        .collect();
+    let vertex_count = around * rings + 2;
+    let mut positions = Vec::with_capacity(vertex_count * frames * 3);
+    for f in 0..frames {
+        let phase = 2.0 * PI * f as f32 / frames as f32;
+        let max_twist = 0.75 * PI * phase.sin();
+        let sway = 0.08 * (phase + 0.5).sin();
+        let place = |x: f32, y: f32, z: f32| {
+            let s = y / length;
+            let angle = max_twist * s * s.sqrt(); // twist grows faster near the top
+            let (sin, cos) = angle.sin_cos();
+            [x * cos - z * sin + sway * s * s, y, x * sin + z * cos]
+        };
+        for j in 0..rings {
+            let y = length * j as f32 / (rings - 1) as f32;
+            for &(x, z) in &section {
+                positions.extend(place(x, y, z));
+            }
+        }
+        positions.extend(place(0.0, 0.0, 0.0));
+        positions.extend(place(0.0, length, 0.0));
+    }
+    animation("twisting_bar", vertex_count, frames, positions, tube_triangles(around, rings))
+}
+
+/// A 40 × 30 sheet pinned along its left edge, with a travelling wave whose amplitude
+/// grows away from the pin, and a little droop.
+fn waving_cloth() -> Animation {
+    let (nx, ny, frames) = (40usize, 30usize, 60usize);
+    let (width, height) = (1.2f32, 0.9f32);
+    let vertex_count = nx * ny;
+    let mut positions = Vec::with_capacity(vertex_count * frames * 3);
+    for f in 0..frames {
+        let phase = 2.0 * PI * f as f32 / frames as f32;
+        for j in 0..ny {
+            for i in 0..nx {
+                let (x, y) = (width * i as f32 / (nx - 1) as f32, height * j as f32 / (ny - 1) as f32);
+                let u = x / width;
+                let wave = 0.12 * u * (2.0 * PI * 1.3 * u - 2.0 * phase + 1.5 * y).sin()
+                    + 0.03 * u * u * (2.0 * PI * 0.7 * y / height + phase).sin();
+                let droop = 0.06 * u * u * (1.0 + 0.3 * phase.cos());
+                positions.extend([x * (1.0 - 0.04 * u * (phase.sin() * 0.5 + 0.5)), y - droop, wave]);
+            }
+        }
+    }
+    let mut triangles = Vec::with_capacity(2 * (nx - 1) * (ny - 1));
+    for j in 0..ny - 1 {
+        for i in 0..nx - 1 {
+            let a = (j * nx + i) as u32;
+            let (b, c, d) = (a + 1, a + nx as u32, a + nx as u32 + 1);
+            triangles.push([a, b, d]);
+            triangles.push([a, d, c]);
+        }
+    }
+    animation("waving_cloth", vertex_count, frames, positions, triangles)
+}
+
+/// A round tube (radius 0.1, length 1) bending into an arc and back, with a bulge
+/// travelling along it.
+fn bending_tube() -> Animation {
+    let (around, rings, frames) = (24usize, 41usize, 40usize);
+    let (radius, length) = (0.1f32, 1.0f32);
+    let vertex_count = around * rings + 2;
+    let mut positions = Vec::with_capacity(vertex_count * frames * 3);
+    for f in 0..frames {
+        let phase = 2.0 * PI * f as f32 / frames as f32;
+        // Curvature from straight to a 120° arc and back.
+        let kappa = (2.0 * PI / 3.0 / length) * 0.5 * (1.0 - phase.cos());
+        // Axis point, in-plane normal of the arc at arc length s (bends towards +x).
+        let frame_at = |s: f32| -> ([f32; 3], [f32; 3]) {
+            let a = kappa * s;
+            let centre = if kappa.abs() < 1e-6 {
+                [0.5 * kappa * s * s, s, 0.0]
+            } else {
+                [(1.0 - a.cos()) / kappa, a.sin() / kappa, 0.0]
+            };
+            (centre, [a.cos(), -a.sin(), 0.0])
+        };
+        for j in 0..rings {
+            let s = length * j as f32 / (rings - 1) as f32;
+            let (centre, normal) = frame_at(s);
+            let r = radius * (1.0 + 0.12 * (4.0 * PI * s / length - phase).sin());
+            for k in 0..around {
+                let theta = 2.0 * PI * k as f32 / around as f32;
+                let (sin, cos) = theta.sin_cos();
+                // Radial direction cos θ·N + sin θ·B with binormal B = +z.
+                positions.extend([
+                    centre[0] + r * cos * normal[0],
+                    centre[1] + r * cos * normal[1],
+                    centre[2] + r * sin,
+                ]);
+            }
+        }
+        positions.extend(frame_at(0.0).0);
+        positions.extend(frame_at(length).0);
+    }
+    animation("bending_tube", vertex_count, frames, positions, tube_triangles(around, rings))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::HashMap;
+
+    /// Each directed edge at most once and each undirected edge in at most two triangles:
+    /// an edge-manifold, consistently oriented mesh. Returns the number of boundary edges.
+    fn check_manifold(a: &Animation) -> usize {
+        let mut directed: HashMap<(u32, u32), usize> = HashMap::new();
+        for t in &a.triangles {
+            assert!(t[0] != t[1] && t[1] != t[2] && t[2] != t[0], "degenerate triangle {t:?}");
+            for k in 0..3 {
+                *directed.entry((t[k], t[(k + 1) % 3])).or_default() += 1;
+            }
+        }
+        assert!(directed.values().all(|&n| n == 1), "a directed edge is used twice: orientation is inconsistent");
+        directed.keys().filter(|&&(x, y)| !directed.contains_key(&(y, x))).count()
+    }
+
+    /// Signed volume of a closed mesh in frame f (positive when normals point outward).
+    fn volume(a: &Animation, f: usize) -> f64 {
+        a.triangles
+            .iter()
+            .map(|t| {
+                let [p, q, r] = t.map(|i| a.position(f, i as usize).map(|x| x as f64));
+                (p[0] * (q[1] * r[2] - q[2] * r[1]) - p[1] * (q[0] * r[2] - q[2] * r[0]) + p[2] * (q[0] * r[1] - q[1] * r[0])) / 6.0
+            })
+            .sum()
+    }
+
+    #[test]
+    fn samples_are_valid_and_move() {
+        for &name in NAMES {
+            let a = generate(name).unwrap();
+            a.validate().unwrap();
+            assert!((300..=5000).contains(&a.vertex_count), "{name}: {} vertices", a.vertex_count);
+            assert!((30..=60).contains(&a.frame_count), "{name}: {} frames", a.frame_count);
+            assert_eq!(a.source.layout, "generated");
+            assert!((a.times[1] - 1.0 / 30.0).abs() < 1e-7 && a.times[0] == 0.0);
+            // Every vertex is used by some triangle.
+            let mut used = vec![false; a.vertex_count];
+            a.triangles.iter().flatten().for_each(|&i| used[i as usize] = true);
+            assert!(used.iter().all(|&u| u), "{name}: unused vertex");
+            // Consecutive frames differ, and the motion is not a rigid one: some edge
+            // lengths change between frame 0 and the middle frame.
+            for f in 1..a.frame_count {
+                assert_ne!(a.frame(f), a.frame(f - 1), "{name}: frames {f} and {} are equal", f - 1);
+            }
+            let mid = a.frame_count / 2;
+            let len = |f: usize, i: u32, j: u32| {
+                let (p, q) = (a.position(f, i as usize), a.position(f, j as usize));
+                ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+            };
+            let changed = a.triangles.iter().filter(|t| (len(0, t[0], t[1]) - len(mid, t[0], t[1])).abs() > 1e-3).count();
+            assert!(changed * 10 > a.triangles.len(), "{name}: motion looks rigid ({changed} edges changed)");
+            assert_eq!(generate(name).unwrap(), a, "{name}: not deterministic");
+        }
+        assert!(generate("no_such_sample").is_none());
+    }
+
+    #[test]
+    fn meshes_are_manifold_and_outward() {
+        for name in ["twisting_bar", "bending_tube"] {
+            let a = generate(name).unwrap();
+            assert_eq!(check_manifold(&a), 0, "{name} should be closed");
+            for f in 0..a.frame_count {
+                assert!(volume(&a, f) > 0.0, "{name}: frame {f} is inside out");
+            }
+        }
+        let cloth = generate("waving_cloth").unwrap();
+        // A 40 × 30 grid has 2·(39 + 29) boundary edges.
+        assert_eq!(check_manifold(&cloth), 2 * (39 + 29));
+    }
+}
