@@ -25,6 +25,12 @@ fn main() {
     let a = load(&args[1]);
     let (v, f) = (a.vertex_count, a.frame_count);
     println!("V={v} F={f} T={}", a.triangles.len());
+    let ctx = coddyac::metrics::StedContext::new(&a, &Default::default()).unwrap();
+    for qp in [10u32, 11, 12, 14] {
+        let d = draco_quantise(&a, qp);
+        let st = ctx.sted(&d.positions).unwrap();
+        println!("draco qp{qp}: KG {:.4} STED {:.5}", coddyac::metrics::kg(&a, &d).unwrap(), st.sted);
+    }
     for spec in args[2..].iter() {
         let parts: Vec<f64> = spec.split(',').map(|x| x.parse().unwrap()).collect();
         let p = Params { pca_error: parts[0], clusters: parts[1] as usize, feature_bits: parts[2] as u8, basis_bits: parts[3] as u8, ..Params::default() };
@@ -34,17 +40,27 @@ fn main() {
         let t = Instant::now();
         let d = codec::decode(&e.bytes).unwrap();
         let td = t.elapsed().as_secs_f64();
-        // KG
-        let mut num = 0f64; let mut den = 0f64;
-        for fr in 0..f {
-            let mut cen = [0f64; 3];
-            for i in 0..v { for c in 0..3 { cen[c] += a.positions[(fr*v+i)*3+c] as f64; } }
-            for c in 0..3 { cen[c] /= v as f64; }
-            for i in 0..v { for c in 0..3 { let o = a.positions[(fr*v+i)*3+c] as f64; let x = d.animation.positions[(fr*v+i)*3+c] as f64; num += (o-x)*(o-x); den += (o-cen[c])*(o-cen[c]); } }
-        }
-        let kg = 100.0 * (num/den).sqrt();
+        let kg = coddyac::metrics::kg(&a, &d.animation).unwrap();
+        let st = ctx.sted(&d.animation.positions).unwrap();
         let s = &e.report.sections;
         let ns: Vec<usize> = e.report.basis_sizes[0].clone();
-        println!("{spec}: bytes {} bpfv {:.4} KG {:.4} | conn {} lab {} basis {} feat {} | N {:?} | enc {:.2}s dec {:.2}s", e.bytes.len(), e.bytes.len() as f64 * 8.0 / (v*f) as f64, kg, s.connectivity, s.labels, s.basis, s.features, ns, te, td);
+        println!("{spec}: bytes {} bpfv {:.4} KG {:.4} STED {:.5} | conn {} lab {} basis {} feat {} | N {:?} | enc {:.2}s dec {:.2}s", e.bytes.len(), e.bytes.len() as f64 * 8.0 / (v*f) as f64, kg, st.sted, s.connectivity, s.labels, s.basis, s.features, ns, te, td);
     }
+}
+
+/// Draco-style per-frame quantisation (max-extent grid with 2^qp - 1 steps).
+#[allow(dead_code)]
+pub fn draco_quantise(a: &Animation, qp: u32) -> Animation {
+    let mut out = a.clone();
+    let v = a.vertex_count;
+    for f in 0..a.frame_count {
+        let fr = out.frame_mut(f);
+        let mut lo = [f32::INFINITY; 3];
+        let mut hi = [f32::NEG_INFINITY; 3];
+        for p in fr.chunks(3) { for c in 0..3 { lo[c] = lo[c].min(p[c]); hi[c] = hi[c].max(p[c]); } }
+        let range = (0..3).map(|c| hi[c] - lo[c]).fold(0f32, f32::max);
+        let maxq = ((1u32 << qp) - 1) as f32;
+        for i in 0..v { for c in 0..3 { let x = fr[i*3+c]; let q = ((x - lo[c]) / range * maxq + 0.5).floor(); fr[i*3+c] = lo[c] + q * range / maxq; } }
+    }
+    out
 }
