@@ -22,18 +22,20 @@ pub fn generate(name: &str) -> Option<Animation> {
     }
 }
 
-fn animation(name: &str, vertex_count: usize, frame_count: usize, positions: Vec<f32>, triangles: Vec<[u32; 3]>) -> Animation {
+fn animation(
+    name: &str,
+    vertex_count: usize,
+    frame_count: usize,
+    positions: Vec<f32>,
+    triangles: Vec<[u32; 3]>,
+) -> Animation {
     Animation {
         vertex_count,
         frame_count,
         positions,
         triangles,
         times: (0..frame_count).map(|f| f as f32 / FPS).collect(),
-        source: Source {
-            clip_name: Some(name.to_string()),
-            layout: "generated".to_string(),
-            ..Source::default()
-        },
+        source: Source { clip_name: Some(name.to_string()), layout: "generated".to_string(), ..Source::default() },
     }
 }
 
@@ -197,7 +199,9 @@ mod tests {
             .iter()
             .map(|t| {
                 let [p, q, r] = t.map(|i| a.position(f, i as usize).map(|x| x as f64));
-                (p[0] * (q[1] * r[2] - q[2] * r[1]) - p[1] * (q[0] * r[2] - q[2] * r[0]) + p[2] * (q[0] * r[1] - q[1] * r[0])) / 6.0
+                (p[0] * (q[1] * r[2] - q[2] * r[1]) - p[1] * (q[0] * r[2] - q[2] * r[0])
+                    + p[2] * (q[0] * r[1] - q[1] * r[0]))
+                    / 6.0
             })
             .sum()
     }
@@ -225,7 +229,8 @@ mod tests {
                 let (p, q) = (a.position(f, i as usize), a.position(f, j as usize));
                 ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
             };
-            let changed = a.triangles.iter().filter(|t| (len(0, t[0], t[1]) - len(mid, t[0], t[1])).abs() > 1e-3).count();
+            let changed =
+                a.triangles.iter().filter(|t| (len(0, t[0], t[1]) - len(mid, t[0], t[1])).abs() > 1e-3).count();
             assert!(changed * 10 > a.triangles.len(), "{name}: motion looks rigid ({changed} edges changed)");
             assert_eq!(generate(name).unwrap(), a, "{name}: not deterministic");
         }

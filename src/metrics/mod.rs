@@ -60,10 +60,7 @@ pub(crate) fn check_pair(original: &Animation, decoded: &Animation) -> Result<()
         });
     }
     if original.frame_count != decoded.frame_count {
-        return Err(MetricsError::FrameCountMismatch {
-            original: original.frame_count,
-            decoded: decoded.frame_count,
-        });
+        return Err(MetricsError::FrameCountMismatch { original: original.frame_count, decoded: decoded.frame_count });
     }
     if original.triangles != decoded.triangles {
         let first_difference = original

@@ -197,7 +197,12 @@ impl StedContext {
     }
 
     /// [`Self::temporal_frame_sum`] with a typed error for bad input.
-    pub fn try_temporal_frame_sum(&self, frame: usize, prev_decoded: &[f32], decoded: &[f32]) -> Result<f64, MetricsError> {
+    pub fn try_temporal_frame_sum(
+        &self,
+        frame: usize,
+        prev_decoded: &[f32],
+        decoded: &[f32],
+    ) -> Result<f64, MetricsError> {
         if frame == 0 || frame >= self.frame_count {
             return Err(MetricsError::FrameOutOfRange { frame, frames: self.frame_count });
         }
@@ -454,7 +459,10 @@ mod tests {
         assert_eq!(&nbr[start[2]..start[3]], &[0, 1, 2, 3]);
         let (start, nbr) = neighbourhoods(5, &edges, 0);
         assert_eq!(&nbr[start[2]..start[3]], &[1, 2]);
-        assert_eq!(unique_edges(&[[0, 1, 2], [2, 1, 3], [4, 4, 1]]), vec![[0, 1], [0, 2], [1, 2], [1, 3], [1, 4], [2, 3]]);
+        assert_eq!(
+            unique_edges(&[[0, 1, 2], [2, 1, 3], [4, 4, 1]]),
+            vec![[0, 1], [0, 2], [1, 2], [1, 3], [1, 4], [2, 3]]
+        );
     }
 
     #[test]
@@ -481,7 +489,10 @@ mod tests {
         let ctx = StedContext::new(&a, &StedParams::default()).unwrap();
         assert!(matches!(ctx.sted(&a.positions[3..]), Err(MetricsError::PositionCount { .. })));
         assert!(ctx.spatial_frame_sum(99, a.frame(0)).is_nan());
-        assert!(matches!(ctx.try_temporal_frame_sum(0, a.frame(0), a.frame(0)), Err(MetricsError::FrameOutOfRange { .. })));
+        assert!(matches!(
+            ctx.try_temporal_frame_sum(0, a.frame(0), a.frame(0)),
+            Err(MetricsError::FrameOutOfRange { .. })
+        ));
         assert!(matches!(ctx.try_spatial_frame_sum(0, &[0.0; 6]), Err(MetricsError::PositionCount { .. })));
         let mut nan = a.positions.clone();
         nan[5] = f32::NAN;
@@ -493,6 +504,9 @@ mod tests {
         assert_eq!(StedContext::new(&point, &StedParams::default()).unwrap_err(), MetricsError::ZeroDiameter);
         let mut other = a.clone();
         other.triangles.swap(0, 1);
-        assert!(matches!(sted(&a, &other, &StedParams::default()), Err(MetricsError::TriangleMismatch { first_difference: 0, .. })));
+        assert!(matches!(
+            sted(&a, &other, &StedParams::default()),
+            Err(MetricsError::TriangleMismatch { first_difference: 0, .. })
+        ));
     }
 }
