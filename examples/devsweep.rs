@@ -43,6 +43,15 @@ fn main() {
         let kg = coddyac::metrics::kg(&a, &d.animation).unwrap();
         let st = ctx.sted(&d.animation.positions).unwrap();
         let s = &e.report.sections;
+        // Paper deblocking on the welded mesh (identity welding for per-frame files).
+        let mut db = d.animation.clone();
+        let wl: Vec<u32> = (0..v).map(|i| d.labels[i]).collect();
+        let t = Instant::now();
+        let topo = coddyac::deblock::DeblockTopology::new(v, &d.animation.triangles, &wl).unwrap();
+        coddyac::deblock::deblock_frames(&topo, &mut db.positions, v, &Default::default(), None).unwrap();
+        let tdb = t.elapsed().as_secs_f64();
+        let sd = ctx.sted(&db.positions).unwrap();
+        println!("   deblocked: STED {:.5} ({:+.2}%) KG {:.4} in {tdb:.2}s", sd.sted, 100.0 * (st.sted - sd.sted) / st.sted, coddyac::metrics::kg(&a, &db).unwrap());
         let ns: Vec<usize> = e.report.basis_sizes[0].clone();
         println!("{spec}: bytes {} bpfv {:.4} KG {:.4} STED {:.5} | conn {} lab {} basis {} feat {} | N {:?} | enc {:.2}s dec {:.2}s", e.bytes.len(), e.bytes.len() as f64 * 8.0 / (v*f) as f64, kg, st.sted, s.connectivity, s.labels, s.basis, s.features, ns, te, td);
     }
