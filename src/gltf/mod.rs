@@ -1,1 +1,620 @@
 //! The glTF layer: reads animations from glTF documents and writes them back.
+//!
+//! The document is kept as a `serde_json::Value` (with preserved field order) plus its
+//! buffers, so that everything this layer does not touch — unknown extensions, extras,
+//! cameras, materials, images, names — is written out exactly as it was read.
+//!
+//! * [`Document`]: loading (GLB, .gltf with external or data-URI buffers), saving
+//!   (atomic), low-level editing and [`Document::compact`].
+//! * [`find_animations`] / [`read_animation`]: every clip × every animated primitive, in
+//!   the layouts of [`Layout`] (morph weights, per-frame one-hot morph targets, skinning,
+//!   skinning with morph targets, flipbooks).
+//! * [`write_per_frame`]: replaces animated primitives by the standard per-frame layout.
+//!
+//! Output conventions (decided here, relied upon elsewhere):
+//! * `.glb` output: all buffers are merged into the single binary chunk.
+//! * `.gltf` output: all buffers are merged into one buffer embedded as a base64 data
+//!   URI, so the file is self-contained and can be written atomically.
+
+mod accessor;
+mod read;
+mod write;
+
+pub use accessor::{read_accessor_f32, read_accessor_u32, AccessorData};
+pub use read::{find_animations, read_animation, AnimationRef, Layout, ReadOptions};
+pub use write::write_per_frame;
+
+use base64::Engine as _;
+use serde_json::{json, Map, Value};
+use std::collections::{BTreeSet, HashMap};
+use std::path::{Path, PathBuf};
+
+/// An error of the glTF layer: the file, the JSON path inside it and what is wrong.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{}", self.render())]
+pub struct GltfError {
+    /// The file (or document name) the error is about.
+    pub file: String,
+    /// JSON path inside the document, e.g. `meshes[2].primitives[0]` (may be empty).
+    pub path: String,
+    /// What is wrong.
+    pub message: String,
+}
+
+impl GltfError {
+    pub(crate) fn new(file: &str, path: impl Into<String>, message: impl Into<String>) -> Self {
+        GltfError { file: file.to_string(), path: path.into(), message: message.into() }
+    }
+
+    /// Prefixes the JSON path with an outer location (`outer: inner`).
+    pub(crate) fn within(mut self, outer: &str) -> Self {
+        self.path = if self.path.is_empty() { outer.to_string() } else { format!("{outer}: {}", self.path) };
+        self
+    }
+
+    fn render(&self) -> String {
+        match (self.file.is_empty(), self.path.is_empty()) {
+            (false, false) => format!("{}: {}: {}", self.file, self.path, self.message),
+            (false, true) => format!("{}: {}", self.file, self.message),
+            (true, false) => format!("{}: {}", self.path, self.message),
+            (true, true) => self.message.clone(),
+        }
+    }
+}
+
+/// A glTF document: its JSON and the bytes of its buffers.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Document {
+    /// The document JSON, field order preserved.
+    pub json: Value,
+    /// The bytes of each `buffers[i]` (exactly `byteLength` bytes each).
+    pub buffers: Vec<Vec<u8>>,
+    /// File name used in error messages.
+    pub name: String,
+    /// The file the document was loaded from, if any (save refuses to overwrite it).
+    pub path: Option<PathBuf>,
+    /// Directory that external URIs are resolved against.
+    pub base_dir: Option<PathBuf>,
+    /// Whether the document came from a GLB container.
+    pub glb: bool,
+}
+
+const GLB_MAGIC: &[u8; 4] = b"glTF";
+const CHUNK_JSON: u32 = 0x4E4F_534A;
+const CHUNK_BIN: u32 = 0x004E_4942;
+
+pub(crate) fn le_u32(b: &[u8], at: usize) -> Option<u32> {
+    b.get(at..at.checked_add(4)?).map(|s| u32::from_le_bytes([s[0], s[1], s[2], s[3]]))
+}
+
+/// Reads a non-negative integer field; `Ok(None)` when absent.
+pub(crate) fn get_index(v: &Value, key: &str, file: &str, path: &str) -> Result<Option<usize>, GltfError> {
+    match v.get(key) {
+        None => Ok(None),
+        Some(x) => x
+            .as_u64()
+            .and_then(|n| usize::try_from(n).ok())
+            .map(Some)
+            .ok_or_else(|| GltfError::new(file, path, format!("{key} must be a non-negative integer, found {x}"))),
+    }
+}
+
+/// The array under `key`, or an empty slice.
+pub(crate) fn arr<'a>(v: &'a Value, key: &str) -> &'a [Value] {
+    v.get(key).and_then(Value::as_array).map(Vec::as_slice).unwrap_or(&[])
+}
+
+/// Decodes `%XX` escapes in a relative URI.
+fn percent_decode(uri: &str) -> String {
+    let b = uri.as_bytes();
+    let mut out = Vec::with_capacity(b.len());
+    let mut i = 0;
+    while i < b.len() {
+        if b[i] == b'%' && i + 2 < b.len() && uri.is_char_boundary(i + 1) && uri.is_char_boundary(i + 3) {
+            if let Ok(h) = u8::from_str_radix(&uri[i + 1..i + 3], 16) {
+                out.push(h);
+                i += 3;
+                continue;
+            }
+        }
+        out.push(b[i]);
+        i += 1;
+    }
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+fn decode_data_uri(uri: &str) -> Option<Vec<u8>> {
+    let comma = uri.find(',')?;
+    let (head, data) = (&uri[..comma], &uri[comma + 1..]);
+    if !head.ends_with(";base64") {
+        return None;
+    }
+    base64::engine::general_purpose::STANDARD.decode(data.trim()).ok()
+}
+
+impl Document {
+    /// Loads a `.glb` or `.gltf` file (the container is recognised by its magic bytes).
+    pub fn load(path: &Path) -> Result<Document, GltfError> {
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| path.display().to_string());
+        let bytes = std::fs::read(path).map_err(|e| GltfError::new(&path.display().to_string(), "", format!("cannot read: {e}")))?;
+        let base = path.parent().map(|p| if p.as_os_str().is_empty() { PathBuf::from(".") } else { p.to_path_buf() });
+        let mut doc = Document::from_slice(&bytes, base.as_deref(), &name)?;
+        doc.path = Some(path.to_path_buf());
+        Ok(doc)
+    }
+
+    /// Parses a document from bytes; external buffers are resolved against `base_dir`.
+    pub fn from_slice(bytes: &[u8], base_dir: Option<&Path>, name: &str) -> Result<Document, GltfError> {
+        let err = |path: &str, msg: String| GltfError::new(name, path, msg);
+        let (json_bytes, bin, glb) = if bytes.len() >= 4 && &bytes[..4] == GLB_MAGIC {
+            let version = le_u32(bytes, 4).ok_or_else(|| err("", "truncated GLB header (12 bytes needed)".into()))?;
+            let length = le_u32(bytes, 8).ok_or_else(|| err("", "truncated GLB header (12 bytes needed)".into()))? as usize;
+            if version != 2 {
+                return Err(err("", format!("GLB version 2 required, found {version}")));
+            }
+            if length > bytes.len() {
+                return Err(err("", format!("truncated GLB: header says {length} bytes, file has {}", bytes.len())));
+            }
+            let mut at = 12;
+            let mut json_chunk = None;
+            let mut bin_chunk = None;
+            while at < length {
+                let (Some(clen), Some(ctype)) = (le_u32(bytes, at), le_u32(bytes, at + 4)) else {
+                    return Err(err("", format!("truncated GLB chunk header at byte {at}")));
+                };
+                let start = at + 8;
+                let end = start.checked_add(clen as usize).filter(|&e| e <= length).ok_or_else(|| {
+                    err("", format!("GLB chunk at byte {at} ({clen} bytes) runs past the end of the file ({length} bytes)"))
+                })?;
+                match ctype {
+                    CHUNK_JSON if json_chunk.is_none() && at == 12 => json_chunk = Some(&bytes[start..end]),
+                    CHUNK_BIN if bin_chunk.is_none() && json_chunk.is_some() => bin_chunk = Some(&bytes[start..end]),
+                    CHUNK_JSON | CHUNK_BIN => return Err(err("", format!("unexpected GLB chunk at byte {at}"))),
+                    _ => {} // unknown chunks are skipped, as the spec asks
+                }
+                at = end;
+            }
+            let json_chunk = json_chunk.ok_or_else(|| err("", "GLB has no JSON chunk".into()))?;
+            (json_chunk, bin_chunk, true)
+        } else {
+            (bytes, None, false)
+        };
+        let json: Value = serde_json::from_slice(json_bytes).map_err(|e| err("", format!("invalid JSON: {e}")))?;
+        if !json.is_object() {
+            return Err(err("", "the document is not a JSON object".into()));
+        }
+        let mut buffers = Vec::new();
+        for (i, b) in arr(&json, "buffers").iter().enumerate() {
+            let path = format!("buffers[{i}]");
+            let len = get_index(b, "byteLength", name, &path)?.ok_or_else(|| err(&path, "byteLength missing".into()))?;
+            let data = match b.get("uri").and_then(Value::as_str) {
+                Some(uri) if uri.starts_with("data:") => {
+                    decode_data_uri(uri).ok_or_else(|| err(&path, "uri is not a valid base64 data URI".into()))?
+                }
+                Some(uri) => {
+                    let dir = base_dir.ok_or_else(|| err(&path, format!("external buffer {uri:?} but no base directory")))?;
+                    let file = dir.join(percent_decode(uri));
+                    std::fs::read(&file).map_err(|e| err(&path, format!("missing buffer {}: {e}", file.display())))?
+                }
+                None if i == 0 && bin.is_some() => bin.unwrap_or_default().to_vec(),
+                None if b.get("extensions").is_some() => Vec::new(), // e.g. meshopt fallback buffers
+                None => return Err(err(&path, "buffer has no uri and there is no GLB binary chunk for it".into())),
+            };
+            if data.len() < len && !(data.is_empty() && b.get("extensions").is_some()) {
+                return Err(err(&path, format!("byteLength is {len} but only {} bytes are present", data.len())));
+            }
+            let mut data = data;
+            data.truncate(len);
+            buffers.push(data);
+        }
+        Ok(Document { json, buffers, name: name.to_string(), path: None, base_dir: base_dir.map(Path::to_path_buf), glb })
+    }
+
+    pub(crate) fn err(&self, path: impl Into<String>, msg: impl Into<String>) -> GltfError {
+        GltfError::new(&self.name, path, msg)
+    }
+
+    /// The array `key` of the document (empty when absent).
+    pub(crate) fn list(&self, key: &str) -> &[Value] {
+        arr(&self.json, key)
+    }
+
+    fn list_mut(&mut self, key: &str) -> &mut Vec<Value> {
+        let obj = self.json.as_object_mut().expect("document is an object (checked on load)");
+        let v = obj.entry(key.to_string()).or_insert_with(|| Value::Array(Vec::new()));
+        if !v.is_array() {
+            *v = Value::Array(Vec::new());
+        }
+        v.as_array_mut().expect("just made an array")
+    }
+
+    /// The bytes of `bufferViews[i]`, bounds-checked.
+    pub(crate) fn buffer_view_bytes(&self, i: usize) -> Result<&[u8], GltfError> {
+        let views = self.list("bufferViews");
+        let path = format!("bufferViews[{i}]");
+        let v = views.get(i).ok_or_else(|| self.err("", format!("bufferView {i} out of range ({} bufferViews)", views.len())))?;
+        let b = get_index(v, "buffer", &self.name, &path)?.ok_or_else(|| self.err(&path, "buffer missing"))?;
+        let off = get_index(v, "byteOffset", &self.name, &path)?.unwrap_or(0);
+        let len = get_index(v, "byteLength", &self.name, &path)?.ok_or_else(|| self.err(&path, "byteLength missing"))?;
+        let data = self
+            .buffers
+            .get(b)
+            .ok_or_else(|| self.err(&path, format!("buffer {b} out of range ({} buffers)", self.buffers.len())))?;
+        let end = off.checked_add(len).filter(|&e| e <= data.len()).ok_or_else(|| {
+            self.err(&path, format!("bytes {off}..{} past the end of buffers[{b}] ({} bytes)", off as u128 + len as u128, data.len()))
+        })?;
+        Ok(&data[off..end])
+    }
+
+    /// All buffers merged into one (each aligned to 4 bytes) with bufferViews rebased.
+    fn merged(&self) -> Result<(Value, Vec<u8>), GltfError> {
+        let mut json = self.json.clone();
+        let mut bin = Vec::new();
+        let mut starts = Vec::with_capacity(self.buffers.len());
+        for b in &self.buffers {
+            starts.push(bin.len());
+            bin.extend_from_slice(b);
+            while bin.len() % 4 != 0 {
+                bin.push(0);
+            }
+        }
+        if let Some(views) = json.get_mut("bufferViews").and_then(Value::as_array_mut) {
+            for (i, v) in views.iter_mut().enumerate() {
+                let path = format!("bufferViews[{i}]");
+                let b = get_index(v, "buffer", &self.name, &path)?.unwrap_or(0);
+                let start = *starts.get(b).ok_or_else(|| self.err(&path, format!("buffer {b} out of range")))?;
+                let off = get_index(v, "byteOffset", &self.name, &path)?.unwrap_or(0);
+                v["buffer"] = json!(0);
+                if start + off != 0 || v.get("byteOffset").is_some() {
+                    v["byteOffset"] = json!(start + off);
+                }
+            }
+        }
+        let first = self.list("buffers").first().cloned().unwrap_or_else(|| json!({}));
+        let mut buf0 = first.as_object().cloned().unwrap_or_default();
+        buf0.remove("uri");
+        // Keep the logical length; the padding to 4 bytes stays outside byteLength.
+        let logical = starts.last().map(|&s| s + self.buffers.last().map_or(0, Vec::len)).unwrap_or(0);
+        buf0.insert("byteLength".into(), json!(logical));
+        bin.truncate(logical);
+        if let Some(obj) = json.as_object_mut() {
+            if logical == 0 && self.buffers.is_empty() {
+                obj.remove("buffers");
+            } else {
+                obj.insert("buffers".into(), Value::Array(vec![Value::Object(buf0)]));
+            }
+        }
+        Ok((json, bin))
+    }
+
+    /// The document as a GLB: one JSON chunk and one binary chunk holding all buffers.
+    pub fn to_glb(&self) -> Result<Vec<u8>, GltfError> {
+        let (json, mut bin) = self.merged()?;
+        let mut js = serde_json::to_vec(&json).map_err(|e| self.err("", format!("cannot serialise JSON: {e}")))?;
+        while js.len() % 4 != 0 {
+            js.push(b' ');
+        }
+        let has_bin = json.get("buffers").is_some();
+        while bin.len() % 4 != 0 {
+            bin.push(0);
+        }
+        let total = 12 + 8 + js.len() + if has_bin { 8 + bin.len() } else { 0 };
+        let total32 = u32::try_from(total).map_err(|_| self.err("", format!("GLB would be {total} bytes, over the 4 GiB limit")))?;
+        let mut out = Vec::with_capacity(total);
+        out.extend_from_slice(GLB_MAGIC);
+        out.extend_from_slice(&2u32.to_le_bytes());
+        out.extend_from_slice(&total32.to_le_bytes());
+        out.extend_from_slice(&(js.len() as u32).to_le_bytes());
+        out.extend_from_slice(&CHUNK_JSON.to_le_bytes());
+        out.extend_from_slice(&js);
+        if has_bin {
+            out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
+            out.extend_from_slice(&CHUNK_BIN.to_le_bytes());
+            out.extend_from_slice(&bin);
+        }
+        Ok(out)
+    }
+
+    /// The document as `.gltf` JSON with all buffers merged into one base64 data URI.
+    pub fn to_gltf(&self) -> Result<Vec<u8>, GltfError> {
+        let (mut json, bin) = self.merged()?;
+        if let Some(b) = json.get_mut("buffers").and_then(|b| b.get_mut(0)).and_then(Value::as_object_mut) {
+            let uri = format!("data:application/octet-stream;base64,{}", base64::engine::general_purpose::STANDARD.encode(&bin));
+            b.insert("uri".into(), Value::String(uri));
+        }
+        serde_json::to_vec_pretty(&json).map_err(|e| self.err("", format!("cannot serialise JSON: {e}")))
+    }
+
+    /// Saves as `.glb` or `.gltf` by the extension of `path`, atomically (temporary file in
+    /// the same directory, then rename). Refuses to overwrite the file it was loaded from.
+    pub fn save(&self, path: &Path) -> Result<(), GltfError> {
+        let shown = path.display().to_string();
+        let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+        let bytes = match ext.as_deref() {
+            Some("glb") => self.to_glb()?,
+            Some("gltf") => self.to_gltf()?,
+            _ => return Err(GltfError::new(&shown, "", "output must end in .glb or .gltf")),
+        };
+        if let Some(src) = &self.path {
+            let same = match (std::fs::canonicalize(src), std::fs::canonicalize(path)) {
+                (Ok(a), Ok(b)) => a == b,
+                _ => src == path,
+            };
+            if same {
+                return Err(GltfError::new(&shown, "", "refusing to overwrite the input file"));
+            }
+        }
+        let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let fname = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let tmp = dir.join(format!(".{fname}.{}.tmp", std::process::id()));
+        let io = |e: std::io::Error| GltfError::new(&shown, "", format!("cannot write: {e}"));
+        std::fs::write(&tmp, &bytes).map_err(io)?;
+        std::fs::rename(&tmp, path).map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            io(e)
+        })
+    }
+
+    /// Appends `bytes` as a new bufferView at the end of buffer 0 (aligned to 4 bytes);
+    /// returns its index.
+    pub fn add_buffer_view(&mut self, bytes: &[u8], target: Option<u32>) -> usize {
+        if self.buffers.is_empty() {
+            self.buffers.push(Vec::new());
+            self.list_mut("buffers").push(json!({"byteLength": 0}));
+        }
+        let buf = &mut self.buffers[0];
+        while buf.len() % 4 != 0 {
+            buf.push(0);
+        }
+        let offset = buf.len();
+        buf.extend_from_slice(bytes);
+        let total = buf.len();
+        if let Some(b) = self.list_mut("buffers").get_mut(0).and_then(Value::as_object_mut) {
+            b.insert("byteLength".into(), json!(total));
+        }
+        let mut view = Map::new();
+        view.insert("buffer".into(), json!(0));
+        view.insert("byteOffset".into(), json!(offset));
+        view.insert("byteLength".into(), json!(bytes.len()));
+        if let Some(t) = target {
+            view.insert("target".into(), json!(t));
+        }
+        let views = self.list_mut("bufferViews");
+        views.push(Value::Object(view));
+        views.len() - 1
+    }
+
+    /// Appends an accessor object; returns its index.
+    pub fn add_accessor(&mut self, accessor: Value) -> usize {
+        let a = self.list_mut("accessors");
+        a.push(accessor);
+        a.len() - 1
+    }
+
+    /// Drops accessors and bufferViews that nothing references, renumbers the references
+    /// (meshes incl. targets, skins, animations, sparse, images, EXT_mesh_gpu_instancing,
+    /// and every `bufferView` key inside an `extensions` object, e.g. Draco or ours),
+    /// and repacks all bytes into buffer 0.
+    pub fn compact(&mut self) -> Result<(), GltfError> {
+        // Accessor references, as mutable JSON slots.
+        let n_acc = self.list("accessors").len();
+        let mut used_acc = BTreeSet::new();
+        visit_accessor_refs(&mut self.json, &mut |v: &mut Value| {
+            if let Some(i) = v.as_u64() {
+                used_acc.insert(i as usize);
+            }
+        });
+        if let Some(&bad) = used_acc.iter().find(|&&i| i >= n_acc) {
+            return Err(self.err("", format!("accessor {bad} is referenced but there are only {n_acc} accessors")));
+        }
+        let acc_map: HashMap<usize, usize> = used_acc.iter().enumerate().map(|(new, &old)| (old, new)).collect();
+        visit_accessor_refs(&mut self.json, &mut |v: &mut Value| {
+            if let Some(i) = v.as_u64() {
+                *v = json!(acc_map[&(i as usize)]);
+            }
+        });
+        let old_acc = std::mem::take(self.list_mut("accessors"));
+        let kept: Vec<Value> = old_acc.into_iter().enumerate().filter(|(i, _)| used_acc.contains(i)).map(|(_, a)| a).collect();
+        *self.list_mut("accessors") = kept;
+
+        // BufferView references.
+        let n_views = self.list("bufferViews").len();
+        let mut used_views = BTreeSet::new();
+        visit_view_refs(&mut self.json, &mut |v: &mut Value| {
+            if let Some(i) = v.as_u64() {
+                used_views.insert(i as usize);
+            }
+        });
+        if let Some(&bad) = used_views.iter().find(|&&i| i >= n_views) {
+            return Err(self.err("", format!("bufferView {bad} is referenced but there are only {n_views} bufferViews")));
+        }
+        // Repack the kept views into one new buffer.
+        let mut bin = Vec::new();
+        let mut new_views = Vec::with_capacity(used_views.len());
+        for &i in &used_views {
+            let path = format!("bufferViews[{i}]");
+            let view = self.list("bufferViews")[i].clone();
+            if view.get("extensions").and_then(|e| e.get("EXT_meshopt_compression")).is_some() {
+                return Err(self.err(&path, "compact does not repack EXT_meshopt_compression bufferViews"));
+            }
+            let bytes = self.buffer_view_bytes(i).map_err(|e| e.within(&path))?;
+            // 8-byte alignment keeps any component and matrix alignment valid.
+            while bin.len() % 8 != 0 {
+                bin.push(0);
+            }
+            let off = bin.len();
+            bin.extend_from_slice(bytes);
+            let mut view = view;
+            view["buffer"] = json!(0);
+            view["byteOffset"] = json!(off);
+            new_views.push(view);
+        }
+        let view_map: HashMap<usize, usize> = used_views.iter().enumerate().map(|(new, &old)| (old, new)).collect();
+        visit_view_refs(&mut self.json, &mut |v: &mut Value| {
+            if let Some(i) = v.as_u64() {
+                *v = json!(view_map[&(i as usize)]);
+            }
+        });
+        *self.list_mut("bufferViews") = new_views;
+        let first = self.list("buffers").first().cloned().unwrap_or_else(|| json!({}));
+        let mut buf0 = first.as_object().cloned().unwrap_or_default();
+        buf0.remove("uri");
+        buf0.insert("byteLength".into(), json!(bin.len()));
+        self.buffers = vec![bin];
+        *self.list_mut("buffers") = vec![Value::Object(buf0)];
+        if self.list("bufferViews").is_empty() {
+            if let Some(o) = self.json.as_object_mut() {
+                o.remove("bufferViews");
+                if self.buffers[0].is_empty() {
+                    o.remove("buffers");
+                    self.buffers.clear();
+                }
+            }
+        }
+        if self.list("accessors").is_empty() {
+            if let Some(o) = self.json.as_object_mut() {
+                o.remove("accessors");
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Calls `f` on every JSON slot holding an accessor index.
+fn visit_accessor_refs(json: &mut Value, f: &mut dyn FnMut(&mut Value)) {
+    let visit_map = |m: Option<&mut Value>, f: &mut dyn FnMut(&mut Value)| {
+        if let Some(Value::Object(m)) = m {
+            for v in m.values_mut() {
+                f(v);
+            }
+        }
+    };
+    if let Some(meshes) = json.get_mut("meshes").and_then(Value::as_array_mut) {
+        for m in meshes {
+            if let Some(prims) = m.get_mut("primitives").and_then(Value::as_array_mut) {
+                for p in prims {
+                    visit_map(p.get_mut("attributes"), f);
+                    if let Some(i) = p.get_mut("indices") {
+                        f(i);
+                    }
+                    if let Some(ts) = p.get_mut("targets").and_then(Value::as_array_mut) {
+                        for t in ts {
+                            visit_map(Some(t), f);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    if let Some(skins) = json.get_mut("skins").and_then(Value::as_array_mut) {
+        for s in skins {
+            if let Some(i) = s.get_mut("inverseBindMatrices") {
+                f(i);
+            }
+        }
+    }
+    if let Some(anims) = json.get_mut("animations").and_then(Value::as_array_mut) {
+        for a in anims {
+            if let Some(ss) = a.get_mut("samplers").and_then(Value::as_array_mut) {
+                for s in ss {
+                    for k in ["input", "output"] {
+                        if let Some(i) = s.get_mut(k) {
+                            f(i);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    if let Some(nodes) = json.get_mut("nodes").and_then(Value::as_array_mut) {
+        for n in nodes {
+            let inst = n.get_mut("extensions").and_then(|e| e.get_mut("EXT_mesh_gpu_instancing"));
+            visit_map(inst.and_then(|i| i.get_mut("attributes")), f);
+        }
+    }
+}
+
+/// Calls `f` on every JSON slot holding a bufferView index.
+fn visit_view_refs(json: &mut Value, f: &mut dyn FnMut(&mut Value)) {
+    fn in_extensions(v: &mut Value, inside: bool, f: &mut dyn FnMut(&mut Value)) {
+        match v {
+            Value::Object(m) => {
+                for (k, x) in m.iter_mut() {
+                    if inside && k == "bufferView" && x.is_u64() {
+                        f(x);
+                    } else {
+                        in_extensions(x, inside || k == "extensions", f);
+                    }
+                }
+            }
+            Value::Array(a) => a.iter_mut().for_each(|x| in_extensions(x, inside, f)),
+            _ => {}
+        }
+    }
+    if let Some(accs) = json.get_mut("accessors").and_then(Value::as_array_mut) {
+        for a in accs {
+            if let Some(v) = a.get_mut("bufferView") {
+                f(v);
+            }
+            if let Some(sp) = a.get_mut("sparse") {
+                for k in ["indices", "values"] {
+                    if let Some(v) = sp.get_mut(k).and_then(|x| x.get_mut("bufferView")) {
+                        f(v);
+                    }
+                }
+            }
+        }
+    }
+    if let Some(imgs) = json.get_mut("images").and_then(Value::as_array_mut) {
+        for im in imgs {
+            if let Some(v) = im.get_mut("bufferView") {
+                f(v);
+            }
+        }
+    }
+    // Extension objects anywhere (Draco primitives, compressed-animation extensions, …).
+    if let Value::Object(m) = json {
+        for (k, x) in m.iter_mut() {
+            if k != "accessors" && k != "images" && k != "bufferViews" {
+                in_extensions(x, k == "extensions", f);
+            } else if k != "bufferViews" {
+                // extensions nested inside accessors/images still count
+                if let Value::Array(items) = x {
+                    for it in items {
+                        if let Some(e) = it.get_mut("extensions") {
+                            in_extensions(e, true, f);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percent_decoding() {
+        assert_eq!(percent_decode("a%20b.bin"), "a b.bin");
+        assert_eq!(percent_decode("100%"), "100%");
+    }
+
+    #[test]
+    fn compact_drops_unused_and_renumbers() {
+        let mut doc = Document::from_slice(br#"{"asset":{"version":"2.0"}}"#, None, "t.gltf").unwrap();
+        let v0 = doc.add_buffer_view(&[1, 2, 3, 4], None);
+        let v1 = doc.add_buffer_view(&[5, 6, 7, 8, 9, 10, 11, 12], None);
+        let a0 = doc.add_accessor(json!({"bufferView": v0, "componentType": 5126, "count": 1, "type": "SCALAR"}));
+        let a1 = doc.add_accessor(json!({"bufferView": v1, "componentType": 5126, "count": 2, "type": "SCALAR"}));
+        assert_eq!((a0, a1), (0, 1));
+        doc.json["skins"] = json!([{"joints": [0], "inverseBindMatrices": 1}]);
+        doc.compact().unwrap();
+        assert_eq!(doc.list("accessors").len(), 1);
+        assert_eq!(doc.json["skins"][0]["inverseBindMatrices"], json!(0));
+        assert_eq!(doc.json["accessors"][0]["bufferView"], json!(0));
+        assert_eq!(doc.buffer_view_bytes(0).unwrap(), &[5, 6, 7, 8, 9, 10, 11, 12]);
+        assert_eq!(doc.buffers[0].len(), 8);
+    }
+}
