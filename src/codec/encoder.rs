@@ -61,6 +61,7 @@ pub fn encode(anim: &Animation, params: &Params) -> Result<Encoded, CodecError> 
     let mut enc = RangeEncoder::new();
     layout::encode_welding(&mut enc, &welding.welded_of);
     let conn = connectivity::encode(welding.welded_count(), &welded_triangles, true, &mut enc)
+        .map(|e| e.connectivity)
         .map_err(|e| CodecError::invalid_input(format!("connectivity: {e}")))?;
     let identity = welding.is_identity();
     if !identity {

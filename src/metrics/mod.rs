@@ -31,7 +31,7 @@ pub enum MetricsError {
     VertexCountMismatch { original: usize, decoded: usize },
     #[error("frame counts differ: original has {original}, decoded has {decoded}")]
     FrameCountMismatch { original: usize, decoded: usize },
-    #[error("triangle lists differ: original has {original} triangles, decoded has {decoded}; first difference at triangle {first_difference}")]
+    #[error("triangle sets differ: original has {original} triangles, decoded has {decoded}; first difference at sorted triangle {first_difference}")]
     TriangleMismatch { original: usize, decoded: usize, first_difference: usize },
     #[error("decoded positions hold {found} floats, expected {expected}")]
     PositionCount { found: usize, expected: usize },
@@ -50,6 +50,19 @@ pub enum MetricsError {
 }
 
 /// Checks that both animations are well formed and have the same V, F and triangle list.
+/// Triangles rotated to start at their smallest index, sorted.
+fn canonical(tris: &[[u32; 3]]) -> Vec<[u32; 3]> {
+    let mut v: Vec<[u32; 3]> = tris
+        .iter()
+        .map(|t| {
+            let r = (0..3).min_by_key(|&r| t[r]).unwrap_or(0);
+            [t[r], t[(r + 1) % 3], t[(r + 2) % 3]]
+        })
+        .collect();
+    v.sort_unstable();
+    v
+}
+
 pub(crate) fn check_pair(original: &Animation, decoded: &Animation) -> Result<(), MetricsError> {
     original.validate().map_err(|source| MetricsError::Invalid { which: "original", source })?;
     decoded.validate().map_err(|source| MetricsError::Invalid { which: "decoded", source })?;
@@ -62,13 +75,10 @@ pub(crate) fn check_pair(original: &Animation, decoded: &Animation) -> Result<()
     if original.frame_count != decoded.frame_count {
         return Err(MetricsError::FrameCountMismatch { original: original.frame_count, decoded: decoded.frame_count });
     }
-    if original.triangles != decoded.triangles {
-        let first_difference = original
-            .triangles
-            .iter()
-            .zip(&decoded.triangles)
-            .position(|(a, b)| a != b)
-            .unwrap_or(original.triangles.len().min(decoded.triangles.len()));
+    // The same set of triangles (each up to rotation) in any order: codecs reorder them.
+    if original.triangles != decoded.triangles && canonical(&original.triangles) != canonical(&decoded.triangles) {
+        let (a, b) = (canonical(&original.triangles), canonical(&decoded.triangles));
+        let first_difference = a.iter().zip(&b).position(|(x, y)| x != y).unwrap_or(a.len().min(b.len()));
         return Err(MetricsError::TriangleMismatch {
             original: original.triangles.len(),
             decoded: decoded.triangles.len(),

@@ -504,9 +504,10 @@ mod tests {
         assert_eq!(StedContext::new(&point, &StedParams::default()).unwrap_err(), MetricsError::ZeroDiameter);
         let mut other = a.clone();
         other.triangles.swap(0, 1);
-        assert!(matches!(
-            sted(&a, &other, &StedParams::default()),
-            Err(MetricsError::TriangleMismatch { first_difference: 0, .. })
-        ));
+        // Order does not matter (codecs reorder triangles); orientation does.
+        assert!(sted(&a, &other, &StedParams::default()).is_ok());
+        let t = other.triangles[0];
+        other.triangles[0] = [t[0], t[2], t[1]];
+        assert!(matches!(sted(&a, &other, &StedParams::default()), Err(MetricsError::TriangleMismatch { .. })));
     }
 }
