@@ -20,6 +20,7 @@ mod accessor;
 mod read;
 mod write;
 
+pub mod extension;
 pub use accessor::{read_accessor_f32, read_accessor_u32, AccessorData};
 pub use read::{find_animations, read_animation, AnimationRef, Layout, ReadOptions};
 pub use write::write_per_frame;
@@ -210,16 +211,16 @@ impl Document {
         Ok(Document { json, buffers, name: name.to_string(), path: None, base_dir: base_dir.map(Path::to_path_buf), glb })
     }
 
-    pub(crate) fn err(&self, path: impl Into<String>, msg: impl Into<String>) -> GltfError {
+    pub fn err(&self, path: impl Into<String>, msg: impl Into<String>) -> GltfError {
         GltfError::new(&self.name, path, msg)
     }
 
     /// The array `key` of the document (empty when absent).
-    pub(crate) fn list(&self, key: &str) -> &[Value] {
+    pub fn list(&self, key: &str) -> &[Value] {
         arr(&self.json, key)
     }
 
-    fn list_mut(&mut self, key: &str) -> &mut Vec<Value> {
+    pub(crate) fn list_mut(&mut self, key: &str) -> &mut Vec<Value> {
         let obj = self.json.as_object_mut().expect("document is an object (checked on load)");
         let v = obj.entry(key.to_string()).or_insert_with(|| Value::Array(Vec::new()));
         if !v.is_array() {
@@ -229,7 +230,7 @@ impl Document {
     }
 
     /// The bytes of `bufferViews[i]`, bounds-checked.
-    pub(crate) fn buffer_view_bytes(&self, i: usize) -> Result<&[u8], GltfError> {
+    pub fn buffer_view_bytes(&self, i: usize) -> Result<&[u8], GltfError> {
         let views = self.list("bufferViews");
         let path = format!("bufferViews[{i}]");
         let v = views.get(i).ok_or_else(|| self.err("", format!("bufferView {i} out of range ({} bufferViews)", views.len())))?;

@@ -1,0 +1,376 @@
+//! The `CODDYAC_mesh_animation_compression` extension: where the streams sit in a
+//! document and which accessors they fill (see `extension-spec/`).
+//!
+//! Encoding starts from a document in the standard per-frame layout (the writer's
+//! output): base POSITION, one morph target per frame, one-hot weights. Each clip of
+//! each animated primitive gets a stream in a bufferView; the accessors it replaces lose
+//! their bufferView. Decoding fills those accessors again and removes the extension.
+
+use super::{arr, read_accessor_f32, AnimationRef, Document, GltfError};
+use crate::animation::Animation;
+use serde_json::{json, Map, Value};
+use std::collections::BTreeMap;
+
+/// The extension's name, as it appears in the document.
+pub const EXTENSION: &str = "CODDYAC_mesh_animation_compression";
+
+const FLOAT: u64 = 5126;
+const ARRAY_BUFFER: u32 = 34962;
+const ELEMENT_ARRAY_BUFFER: u32 = 34963;
+
+/// Where the frames of one clip of one primitive sit in a per-frame document.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrameSlots {
+    pub mesh: usize,
+    pub primitive: usize,
+    /// The animation and its weights sampler that play the frames.
+    pub animation: usize,
+    pub sampler: usize,
+    /// Frame 0 is the base POSITION (and frames 1.. are targets), or every frame is a target.
+    pub base_frame: bool,
+    /// The target of the first frame stored as a target.
+    pub first_target: usize,
+    pub frame_count: usize,
+}
+
+impl FrameSlots {
+    /// The morph target of frame `k`, or `None` for the base frame.
+    pub fn target_of(&self, k: usize) -> Option<usize> {
+        match (self.base_frame, k) {
+            (true, 0) => None,
+            (true, k) => Some(self.first_target + k - 1),
+            (false, k) => Some(self.first_target + k),
+        }
+    }
+
+    fn path(&self) -> String {
+        format!("meshes[{}].primitives[{}]", self.mesh, self.primitive)
+    }
+}
+
+fn index(v: &Value, pointer: &str) -> Option<usize> {
+    v.pointer(pointer).and_then(Value::as_u64).map(|x| x as usize)
+}
+
+/// Finds, in a document written by [`super::write_per_frame`], the slots of each item
+/// (matched by mesh, primitive and frame times; clips with equal times in item order).
+pub fn locate(doc: &Document, items: &[(AnimationRef, Animation)]) -> Result<Vec<FrameSlots>, GltfError> {
+    let nodes = doc.list("nodes");
+    let mut used: Vec<(usize, usize, usize)> = Vec::new(); // (mesh, animation, sampler) taken
+    let mut out = Vec::with_capacity(items.len());
+    for (r, a) in items {
+        let path = format!("meshes[{}].primitives[{}]", r.mesh, r.primitive);
+        let prim = doc
+            .list("meshes")
+            .get(r.mesh)
+            .and_then(|m| arr(m, "primitives").get(r.primitive))
+            .ok_or_else(|| doc.err(&path, "no such primitive"))?;
+        let target_count = arr(prim, "targets").len();
+        let instancing: Vec<usize> =
+            (0..nodes.len()).filter(|&n| index(&nodes[n], "/mesh") == Some(r.mesh)).collect();
+        let mut found = None;
+        'search: for (ai, anim) in doc.list("animations").iter().enumerate() {
+            for ch in arr(anim, "channels") {
+                let (Some(node), Some(s)) = (index(ch, "/target/node"), index(ch, "/sampler")) else { continue };
+                if ch.pointer("/target/path").and_then(Value::as_str) != Some("weights")
+                    || !instancing.contains(&node)
+                    || used.contains(&(r.mesh, ai, s))
+                {
+                    continue;
+                }
+                let sampler = &arr(anim, "samplers").get(s).cloned().unwrap_or(Value::Null);
+                let (Some(input), Some(output)) = (index(sampler, "/input"), index(sampler, "/output")) else { continue };
+                let times = read_accessor_f32(doc, input)?.values;
+                if times.len() != a.frame_count || times.iter().zip(&a.times).any(|(x, y)| x.to_bits() != y.to_bits()) {
+                    continue;
+                }
+                found = Some((ai, s, output));
+                break 'search;
+            }
+        }
+        let (animation, sampler, output) =
+            found.ok_or_else(|| doc.err(&path, "no weights sampler plays these frames (not a per-frame document?)"))?;
+        used.push((r.mesh, animation, sampler));
+        // Which target each key shows, from the one-hot weights.
+        let w = read_accessor_f32(doc, output)?.values;
+        if w.len() != a.frame_count * target_count {
+            return Err(doc.err(&path, format!("weights of animations[{animation}] do not fit {target_count} targets")));
+        }
+        let shown: Vec<Option<usize>> = w
+            .chunks(target_count.max(1))
+            .map(|row| row.iter().position(|&x| x == 1.0))
+            .take(a.frame_count)
+            .collect();
+        let base_frame = shown.first().is_some_and(Option::is_none);
+        let first_target = shown.iter().flatten().next().copied().unwrap_or(0);
+        let slots = FrameSlots { mesh: r.mesh, primitive: r.primitive, animation, sampler, base_frame, first_target, frame_count: a.frame_count };
+        if (0..a.frame_count).any(|k| slots.target_of(k) != shown[k]) {
+            return Err(doc.err(&path, "frames are not stored as one contiguous run of targets"));
+        }
+        out.push(slots);
+    }
+    Ok(out)
+}
+
+fn accessor_mut<'a>(doc: &'a mut Document, i: usize) -> &'a mut Map<String, Value> {
+    doc.list_mut("accessors")[i].as_object_mut().expect("accessor is an object")
+}
+
+fn set_min_max(doc: &mut Document, accessor: usize, values: &[f32]) {
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    for p in values.chunks_exact(3) {
+        for c in 0..3 {
+            lo[c] = lo[c].min(p[c]);
+            hi[c] = hi[c].max(p[c]);
+        }
+    }
+    if values.is_empty() {
+        (lo, hi) = ([0.0; 3], [0.0; 3]);
+    }
+    let a = accessor_mut(doc, accessor);
+    a.insert("min".into(), json!(lo));
+    a.insert("max".into(), json!(hi));
+}
+
+fn strip_data(doc: &mut Document, accessor: usize) {
+    let a = accessor_mut(doc, accessor);
+    a.remove("bufferView");
+    a.remove("byteOffset");
+}
+
+fn add_extension_name(doc: &mut Document, key: &str) {
+    let list = doc.list_mut(key);
+    if !list.iter().any(|v| v.as_str() == Some(EXTENSION)) {
+        list.push(json!(EXTENSION));
+    }
+}
+
+/// One stream to attach: its slots, bytes, and the frames the decoder will produce
+/// (the accessors' min/max describe the decoded data).
+pub struct Attachment<'a> {
+    pub slots: FrameSlots,
+    pub stream: Vec<u8>,
+    pub decoded: &'a Animation,
+}
+
+/// Puts the streams into the document and strips the data they replace.
+pub fn attach(doc: &mut Document, attachments: &[Attachment]) -> Result<(), GltfError> {
+    let mut by_primitive: BTreeMap<(usize, usize), Vec<&Attachment>> = BTreeMap::new();
+    for a in attachments {
+        by_primitive.entry((a.slots.mesh, a.slots.primitive)).or_default().push(a);
+    }
+    for ((m, p), list) in by_primitive {
+        let prim = doc.json["meshes"][m]["primitives"][p].clone();
+        let path = format!("meshes[{m}].primitives[{p}]");
+        let position = index(&prim, "/attributes/POSITION").ok_or_else(|| doc.err(&path, "attributes.POSITION missing"))?;
+        let targets: Vec<usize> =
+            arr(&prim, "targets").iter().map(|t| index(t, "/POSITION")).collect::<Option<_>>().ok_or_else(|| doc.err(&path, "a target has no POSITION"))?;
+        let base = list.iter().find(|a| a.slots.base_frame);
+        let base_positions: Vec<f32> = match base {
+            Some(a) => a.decoded.frame(0).to_vec(),
+            None => read_accessor_f32(doc, position)?.values,
+        };
+        let mut streams = Vec::new();
+        for a in &list {
+            let s = &a.slots;
+            for k in 0..s.frame_count {
+                let frame = a.decoded.frame(k);
+                match s.target_of(k) {
+                    None => {}
+                    Some(t) => {
+                        let acc = *targets.get(t).ok_or_else(|| doc.err(&path, format!("target {t} out of range")))?;
+                        let delta: Vec<f32> = frame.iter().zip(&base_positions).map(|(x, b)| x - b).collect();
+                        set_min_max(doc, acc, &delta);
+                        strip_data(doc, acc);
+                    }
+                }
+            }
+            let output = doc.json["animations"][s.animation]["samplers"][s.sampler]["output"].as_u64().unwrap_or(u64::MAX) as usize;
+            if output >= doc.list("accessors").len() {
+                return Err(doc.err(&path, "weights sampler output out of range"));
+            }
+            strip_data(doc, output);
+            let view = doc.add_buffer_view(&a.stream, None);
+            streams.push(json!({
+                "bufferView": view,
+                "animation": s.animation,
+                "sampler": s.sampler,
+                "firstTarget": s.first_target,
+                "baseFrame": s.base_frame,
+            }));
+        }
+        if base.is_some() {
+            set_min_max(doc, position, &base_positions);
+            strip_data(doc, position);
+        }
+        if let Some(ind) = index(&prim, "/indices") {
+            strip_data(doc, ind);
+        }
+        let prim = doc.json["meshes"][m]["primitives"][p].as_object_mut().expect("primitive is an object");
+        let ext = prim.entry("extensions").or_insert_with(|| json!({}));
+        ext[EXTENSION] = json!({ "streams": streams });
+    }
+    add_extension_name(doc, "extensionsUsed");
+    add_extension_name(doc, "extensionsRequired");
+    doc.compact()
+}
+
+/// One stream found in a compressed document.
+#[derive(Clone, Debug)]
+pub struct StreamRef {
+    pub slots: FrameSlots,
+    pub bytes: Vec<u8>,
+}
+
+/// Every stream of the document, in mesh, primitive and stream order. Errors name the JSON path.
+pub fn streams(doc: &Document) -> Result<Vec<StreamRef>, GltfError> {
+    let mut out = Vec::new();
+    for (m, mesh) in doc.list("meshes").iter().enumerate() {
+        for (p, prim) in arr(mesh, "primitives").iter().enumerate() {
+            let Some(ext) = prim.pointer(&format!("/extensions/{EXTENSION}")) else { continue };
+            let epath = format!("meshes[{m}].primitives[{p}].extensions.{EXTENSION}");
+            let list = ext.get("streams").and_then(Value::as_array).ok_or_else(|| doc.err(&epath, "streams must be an array"))?;
+            if list.is_empty() {
+                return Err(doc.err(&epath, "streams is empty"));
+            }
+            for (i, s) in list.iter().enumerate() {
+                let spath = format!("{epath}.streams[{i}]");
+                let field = |k: &str| {
+                    s.get(k).and_then(Value::as_u64).map(|x| x as usize).ok_or_else(|| doc.err(&spath, format!("{k} must be a non-negative integer")))
+                };
+                let view = field("bufferView")?;
+                let (animation, sampler, first_target) = (field("animation")?, field("sampler")?, field("firstTarget")?);
+                let base_frame = match s.get("baseFrame") {
+                    None => true,
+                    Some(Value::Bool(b)) => *b,
+                    Some(_) => return Err(doc.err(&spath, "baseFrame must be a boolean")),
+                };
+                let sampler_json = doc
+                    .list("animations")
+                    .get(animation)
+                    .and_then(|a| arr(a, "samplers").get(sampler))
+                    .ok_or_else(|| doc.err(&spath, format!("animations[{animation}].samplers[{sampler}] does not exist")))?;
+                let input = index(sampler_json, "/input").ok_or_else(|| doc.err(&spath, "the sampler has no input"))?;
+                let frame_count = doc
+                    .list("accessors")
+                    .get(input)
+                    .and_then(|a| a.get("count"))
+                    .and_then(Value::as_u64)
+                    .ok_or_else(|| doc.err(&spath, "the sampler input accessor has no count"))? as usize;
+                let bytes = doc.buffer_view_bytes(view).map_err(|e| e.within(&format!("{spath}.bufferView")))?.to_vec();
+                out.push(StreamRef { slots: FrameSlots { mesh: m, primitive: p, animation, sampler, base_frame, first_target, frame_count }, bytes });
+            }
+        }
+    }
+    Ok(out)
+}
+
+fn fill_floats(doc: &mut Document, accessor: usize, values: &[f32], target: Option<u32>, with_min_max: bool, path: &str) -> Result<(), GltfError> {
+    let a = &doc.list("accessors")[accessor];
+    if a.get("componentType").and_then(Value::as_u64) != Some(FLOAT) {
+        return Err(doc.err(format!("accessors[{accessor}]"), format!("{path}: the decoder fills FLOAT accessors only")));
+    }
+    let bytes: Vec<u8> = values.iter().flat_map(|x| x.to_le_bytes()).collect();
+    let view = doc.add_buffer_view(&bytes, target);
+    if with_min_max {
+        set_min_max(doc, accessor, values);
+    }
+    let a = accessor_mut(doc, accessor);
+    a.insert("bufferView".into(), json!(view));
+    a.remove("byteOffset");
+    Ok(())
+}
+
+/// Fills the accessors of each stream with its decoded frames (and triangles), removes
+/// the extension and the stream bytes: the result is standard glTF.
+pub fn fill(doc: &mut Document, decoded: &[(StreamRef, Animation)]) -> Result<(), GltfError> {
+    let mut by_primitive: BTreeMap<(usize, usize), Vec<&(StreamRef, Animation)>> = BTreeMap::new();
+    for d in decoded {
+        by_primitive.entry((d.0.slots.mesh, d.0.slots.primitive)).or_default().push(d);
+    }
+    for ((m, p), list) in by_primitive {
+        let path = format!("meshes[{m}].primitives[{p}]");
+        let prim = doc.json["meshes"][m]["primitives"][p].clone();
+        let position = index(&prim, "/attributes/POSITION").ok_or_else(|| doc.err(&path, "attributes.POSITION missing"))?;
+        let targets: Vec<usize> =
+            arr(&prim, "targets").iter().map(|t| index(t, "/POSITION")).collect::<Option<_>>().ok_or_else(|| doc.err(&path, "a target has no POSITION"))?;
+        let count = doc.list("accessors").get(position).and_then(|a| a.get("count")).and_then(Value::as_u64).unwrap_or(0) as usize;
+        for (s, a) in &list {
+            if a.vertex_count != count || a.frame_count != s.slots.frame_count {
+                return Err(doc.err(
+                    &path,
+                    format!(
+                        "stream decodes to {} vertices × {} frames, the accessors hold {count} vertices × {} frames",
+                        a.vertex_count, a.frame_count, s.slots.frame_count
+                    ),
+                ));
+            }
+        }
+        let base = list.iter().find(|d| d.0.slots.base_frame);
+        let base_positions = match base {
+            Some(d) => {
+                let b = d.1.frame(0).to_vec();
+                fill_floats(doc, position, &b, Some(ARRAY_BUFFER), true, &format!("{path}.attributes.POSITION"))?;
+                b
+            }
+            None => read_accessor_f32(doc, position)?.values,
+        };
+        for (s, a) in &list {
+            let sl = &s.slots;
+            let mut weights = vec![0f32; sl.frame_count * targets.len()];
+            for k in 0..sl.frame_count {
+                let Some(t) = sl.target_of(k) else { continue };
+                let acc = *targets.get(t).ok_or_else(|| doc.err(&path, format!("firstTarget: target {t} out of range ({} targets)", targets.len())))?;
+                let delta: Vec<f32> = a.frame(k).iter().zip(&base_positions).map(|(x, b)| x - b).collect();
+                fill_floats(doc, acc, &delta, Some(ARRAY_BUFFER), true, &format!("{path}.targets[{t}]"))?;
+                weights[k * targets.len() + t] = 1.0;
+            }
+            let output = doc.json["animations"][sl.animation]["samplers"][sl.sampler]["output"].as_u64().unwrap_or(u64::MAX) as usize;
+            if output >= doc.list("accessors").len() {
+                return Err(doc.err(&path, "weights sampler output out of range"));
+            }
+            let expected = doc.list("accessors")[output].get("count").and_then(Value::as_u64).unwrap_or(0) as usize;
+            if expected != weights.len() {
+                return Err(doc.err(format!("accessors[{output}]"), format!("weights accessor holds {expected} values, the stream needs {}", weights.len())));
+            }
+            fill_floats(doc, output, &weights, None, false, &format!("animations[{}].samplers[{}].output", sl.animation, sl.sampler))?;
+        }
+        if let Some(ind) = index(&prim, "/indices") {
+            let a = &list[0].1;
+            let acc = doc.list("accessors")[ind].clone();
+            let n = acc.get("count").and_then(Value::as_u64).unwrap_or(0) as usize;
+            if n != 3 * a.triangles.len() {
+                return Err(doc.err(format!("accessors[{ind}]"), format!("indices count {n}, the stream decodes {} triangles", a.triangles.len())));
+            }
+            let flat = a.triangles.iter().flatten();
+            let bytes: Vec<u8> = match acc.get("componentType").and_then(Value::as_u64) {
+                Some(5121) if count <= 256 => flat.map(|&i| i as u8).collect(),
+                Some(5123) if count <= 65536 => flat.flat_map(|&i| (i as u16).to_le_bytes()).collect(),
+                Some(5125) => flat.flat_map(|&i| i.to_le_bytes()).collect(),
+                other => return Err(doc.err(format!("accessors[{ind}]"), format!("componentType {other:?} cannot hold {count} vertex indices"))),
+            };
+            let view = doc.add_buffer_view(&bytes, Some(ELEMENT_ARRAY_BUFFER));
+            let am = accessor_mut(doc, ind);
+            am.insert("bufferView".into(), json!(view));
+            am.remove("byteOffset");
+        }
+        let prim = doc.json["meshes"][m]["primitives"][p].as_object_mut().expect("primitive is an object");
+        if let Some(ext) = prim.get_mut("extensions").and_then(Value::as_object_mut) {
+            ext.remove(EXTENSION);
+            if ext.is_empty() {
+                prim.remove("extensions");
+            }
+        }
+    }
+    for key in ["extensionsUsed", "extensionsRequired"] {
+        let obj = doc.json.as_object_mut().expect("document is an object");
+        if let Some(list) = obj.get_mut(key).and_then(Value::as_array_mut) {
+            list.retain(|v| v.as_str() != Some(EXTENSION));
+            if list.is_empty() {
+                obj.remove(key);
+            }
+        }
+    }
+    doc.compact()
+}
