@@ -184,20 +184,49 @@ fn order_map_is_cheap_on_coherent_orders() {
     assert!(bits_per_triangle < 2.5, "{bits_per_triangle} bits/triangle");
 }
 
+#[test]
+fn damaged_torus_and_large_soup() {
+    // A torus with random holes and locally flipped orientation, and a large soup.
+    let (v, tris) = torus(30, 24);
+    let mut rng = Lcg(2024);
+    let mut damaged = Vec::new();
+    for &t in &tris {
+        match rng.below(20) {
+            0 => {}
+            1 | 2 => damaged.push([t[0], t[2], t[1]]),
+            _ => damaged.push(t),
+        }
+    }
+    both(v, &damaged);
+    let soup: Vec<[u32; 3]> = (0..6000).map(|_| [0, 1, 2].map(|_| rng.below(2000) as u32)).collect();
+    let r = both(2000, &soup);
+    assert_eq!(r.decoded.triangles.len(), soup.len());
+}
+
 fn sample_stream() -> (Vec<u8>, coddyac::codec::connectivity::Connectivity) {
+    sample_stream_with(true)
+}
+
+fn sample_stream_with(preserve: bool) -> (Vec<u8>, coddyac::codec::connectivity::Connectivity) {
     let (v, mut tris) = torus(6, 5);
     let (v2, t2) = grid(4, 3);
     tris.extend(t2.iter().map(|t| t.map(|i| i + v as u32)));
     tris.push([0, 0, 1]);
     tris.push([0, 1, 2]);
     tris.push([v as u32 + 1, 0, v as u32 + 2]);
-    let r = round_trip(v + v2 + 3, &tris, true);
+    let r = round_trip(v + v2 + 3, &tris, preserve);
     (r.bytes, r.decoded)
 }
 
 #[test]
 fn truncated_streams_fail_or_match() {
-    let (bytes, full) = sample_stream();
+    for preserve in [true, false] {
+        truncated_prefixes(preserve);
+    }
+}
+
+fn truncated_prefixes(preserve: bool) {
+    let (bytes, full) = sample_stream_with(preserve);
     let mut identical = 0;
     for cut in 0..bytes.len() {
         let mut dec = RangeDecoder::new(&bytes[..cut]);
@@ -214,6 +243,15 @@ fn truncated_streams_fail_or_match() {
 
 #[test]
 fn corrupt_streams_never_panic() {
+    let (bytes, _) = sample_stream_with(false);
+    let mut rng = Lcg(8);
+    for _ in 0..1000 {
+        let mut b = bytes.clone();
+        let i = rng.below(b.len() as u64) as usize;
+        b[i] ^= 1 << rng.below(8);
+        let mut dec = RangeDecoder::new(&b);
+        let _ = decode(&mut dec, &Limits::default());
+    }
     let (bytes, _) = sample_stream();
     let limits = Limits { max_vertices: 10_000, max_triangles: 20_000 };
     let mut rng = Lcg(7);

@@ -43,7 +43,9 @@ fn limit(what: &'static str, value: u64, limit: u64) -> Result<(), ConnectivityE
 /// Decodes a connectivity block written by [`super::encode`].
 ///
 /// Safe on arbitrary bytes: counts are checked against `limits`, every symbol against
-/// the loop it acts on, and reading past the end of the input is an error.
+/// the loop it acts on, and reading past the end of the input is an error. So a
+/// truncated stream either fails or, when only unread flush bytes were cut, decodes to
+/// exactly the full result.
 pub fn decode(dec: &mut RangeDecoder, limits: &Limits) -> Result<Connectivity, ConnectivityError> {
     let mut models = Models::new();
     let v = models.header.decode_unsigned(dec).ok_or_else(|| corrupt("vertex count out of range"))?;
@@ -191,7 +193,7 @@ impl Decoder<'_, '_> {
                     self.nodes[g as usize].next = nx;
                     self.nodes[nb as usize].prev = nx;
                     self.nodes[g as usize].base = b;
-                    len += 1;
+                    len = len.checked_add(1).ok_or_else(|| corrupt("loop too long"))?;
                     gate = nx;
                     x
                 }

@@ -136,6 +136,13 @@ pub fn encode(
         e.source_vertex.push(u);
     }
 
+    if e.source_vertex.len() > MAX_VERTEX_COUNT {
+        return Err(ConnectivityError::LimitExceeded {
+            what: "coded vertex count",
+            value: e.source_vertex.len() as u64,
+            limit: MAX_VERTEX_COUNT as u64,
+        });
+    }
     // Extra triangles over coded ids (each input vertex's first coded copy).
     let mut first_of_input = vec![NONE; vertex_count];
     for (k, &u) in e.source_vertex.iter().enumerate().rev() {

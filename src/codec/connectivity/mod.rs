@@ -14,6 +14,13 @@
 //! so is the stacked loop and position of an `M`; this keeps the decoder single-pass,
 //! valid for any genus, and cheap to check on corrupt input.
 //!
+//! Stream layout (all through the adaptive range coder): V, the `preserve_order` flag;
+//! per component a flag, its first triangle's three vertices, then one symbol per
+//! triangle (with the dummy flag of a C, the distance of an S, the loop and offset of
+//! an M, the new vertex's order-map entry or copy flag, and the flip bit of each real
+//! triangle); a closing flag; the count and indices of the extra triangles. Vertices in
+//! no manifold triangle are implied (appended in increasing input order).
+//!
 //! The traversal fixes the vertex order of the stream: coded vertex `k` is the `k`-th
 //! vertex the decoder meets (dummy vertices are not coded vertices); for each one the
 //! decoder knows a geometry [`Predictor`].
