@@ -13,6 +13,7 @@ pub mod codec;
 pub mod deblock;
 pub mod gltf;
 pub mod metrics;
+pub mod pipeline;
 pub mod samples;
 pub mod seq;
 

@@ -1,1 +1,429 @@
-fn main(){}
+//! The `coddyac` command: a thin shell over the library (`coddyac::pipeline`).
+//!
+//! Exit codes: 0 success, 1 bad input or a failed job, 2 usage error.
+
+use clap::{Parser, Subcommand, ValueEnum};
+use coddyac::codec::{Params, Quality};
+use coddyac::deblock::DeblockParams;
+use coddyac::gltf::{Document, ReadOptions};
+use coddyac::metrics::{StedContext, StedParams};
+use coddyac::pipeline::{self, DeblockMode, ItemReport};
+use coddyac::{gltf, samples};
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use serde_json::json;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+#[derive(Parser)]
+#[command(name = "coddyac", version, about = "Compress animated triangle meshes in glTF with clustered Coddyac and mesh deblocking.",
+    long_about = "Compress animated triangle meshes in glTF (morph-target, skinned, per-frame and flipbook animations, \
+or OBJ/PLY frame sequences) with clustered Coddyac: vertex trajectories clustered by k-means, a PCA basis per cluster, \
+predicted and range-coded coefficients, Edgebreaker connectivity. The stream is stored in the glTF extension \
+CODDYAC_mesh_animation_compression; `decode` writes standard glTF again, deblocked.\n\nExit codes: 0 success, 1 bad input or failed job, 2 usage error.")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(clap::Args, Clone)]
+struct ReadArgs {
+    /// Pick one animation clip by name or index (default: every clip).
+    #[arg(long)]
+    animation: Option<String>,
+    /// Resample at this many frames per second (default: key times for morph targets, 30 for skins).
+    #[arg(long)]
+    fps: Option<f32>,
+}
+
+impl ReadArgs {
+    fn options(&self) -> ReadOptions {
+        ReadOptions { fps: self.fps, animation: self.animation.clone() }
+    }
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum QualityArg {
+    Low,
+    Medium,
+    High,
+}
+
+#[derive(Clone, Copy, ValueEnum, PartialEq)]
+enum DeblockArg {
+    Off,
+    Paper,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// List the animations a file holds: primitive, vertices, triangles, frames, clip, layout.
+    Inspect {
+        file: PathBuf,
+        #[command(flatten)]
+        read: ReadArgs,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Convert any supported input to standard per-frame glTF (.glb or .gltf by OUT's extension).
+    Convert {
+        input: PathBuf,
+        #[arg(short, long)]
+        output: PathBuf,
+        #[command(flatten)]
+        read: ReadArgs,
+    },
+    /// Compare a decoded animation with its original: KG, STED (spatial, temporal), vertex errors.
+    Metrics {
+        original: PathBuf,
+        decoded: PathBuf,
+        #[command(flatten)]
+        read: ReadArgs,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Compress animations into glTF with the CODDYAC_mesh_animation_compression extension.
+    /// With several inputs, OUT is a folder and files are encoded in parallel.
+    Encode {
+        #[arg(required = true)]
+        inputs: Vec<PathBuf>,
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Preset for the settings below.
+        #[arg(long, value_enum, default_value = "medium")]
+        quality: QualityArg,
+        /// Tolerated PCA error (equation 3 of the paper: mean trajectory error / mean edge length).
+        #[arg(long)]
+        error: Option<f64>,
+        /// Number of clusters K.
+        #[arg(long)]
+        clusters: Option<usize>,
+        /// Feature-vector quantisation bits (step = bounding-box diagonal / 2^bits).
+        #[arg(long)]
+        feature_bits: Option<u8>,
+        /// Basis quantisation bits.
+        #[arg(long)]
+        basis_bits: Option<u8>,
+        /// Longest segment in frames.
+        #[arg(long)]
+        segment_frames: Option<usize>,
+        #[command(flatten)]
+        read: ReadArgs,
+        /// Write the per-item report as JSON to this file.
+        #[arg(long)]
+        report: Option<PathBuf>,
+        /// Print the report as JSON on stdout instead of the text summary.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Decode a compressed file to standard per-frame glTF, deblocked by default.
+    Decode {
+        input: PathBuf,
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Border post-process: the paper's deblocking, or none.
+        #[arg(long, value_enum, default_value = "paper")]
+        deblock: DeblockArg,
+        /// Short for --deblock off.
+        #[arg(long)]
+        no_deblock: bool,
+    },
+    /// Encode, decode and measure in one go; writes the decoded (deblocked) glTF.
+    Roundtrip {
+        input: PathBuf,
+        #[arg(short, long)]
+        output: PathBuf,
+        #[arg(long, value_enum, default_value = "medium")]
+        quality: QualityArg,
+        #[command(flatten)]
+        read: ReadArgs,
+        #[arg(long)]
+        report: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Write one of the animations the project generates (twisting_bar, waving_cloth, bending_tube).
+    Sample {
+        name: String,
+        #[arg(short, long)]
+        output: PathBuf,
+    },
+}
+
+type Result<T> = std::result::Result<T, String>;
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli.command) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn progress(len: u64, what: &str) -> ProgressBar {
+    if !std::io::stderr().is_terminal() {
+        return ProgressBar::hidden();
+    }
+    let pb = ProgressBar::new(len);
+    pb.set_style(ProgressStyle::with_template("{spinner} {msg} [{bar:30}] {pos}/{len} {elapsed}").unwrap_or_else(|_| ProgressStyle::default_bar()));
+    pb.set_message(what.to_string());
+    pb.enable_steady_tick(std::time::Duration::from_millis(120));
+    pb
+}
+
+fn params_of(quality: QualityArg) -> Params {
+    Params::preset(match quality {
+        QualityArg::Low => Quality::Low,
+        QualityArg::Medium => Quality::Medium,
+        QualityArg::High => Quality::High,
+    })
+}
+
+fn save(doc: &Document, path: &Path, inputs: &[&Path]) -> Result<()> {
+    if inputs.iter().any(|i| same_file(i, path)) {
+        return Err(format!("{}: refusing to overwrite the input", path.display()));
+    }
+    doc.save(path).map_err(|e| e.to_string())
+}
+
+fn same_file(a: &Path, b: &Path) -> bool {
+    match (a.canonicalize(), b.canonicalize()) {
+        (Ok(x), Ok(y)) => x == y,
+        _ => false,
+    }
+}
+
+fn write_report(path: &Path, value: &serde_json::Value) -> Result<()> {
+    let text = serde_json::to_string_pretty(value).map_err(|e| e.to_string())?;
+    let tmp = path.with_extension("json.tmp");
+    std::fs::write(&tmp, text + "\n").map_err(|e| format!("{}: {e}", tmp.display()))?;
+    std::fs::rename(&tmp, path).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+fn print_items(file: &str, out_bytes: u64, reports: &[ItemReport]) {
+    let vf: usize = reports.iter().map(|r| r.vertices * r.frames).sum();
+    println!("{file}");
+    for r in reports {
+        println!(
+            "  mesh {} primitive {} clip {:?}: V {} F {} clusters {} basis N {:?}",
+            r.mesh, r.primitive, r.clip.as_deref().unwrap_or("-"), r.vertices, r.frames, r.clusters,
+            r.basis_sizes.first().cloned().unwrap_or_default()
+        );
+        let s = &r.sections;
+        println!(
+            "    stream {} B (connectivity {}, labels {}, basis {}, features {}, times {}, header {}) = {:.4} bpfv",
+            r.stream_bytes, s.connectivity, s.labels, s.basis, s.features, s.times, s.header, r.stream_bpfv
+        );
+        println!(
+            "    KG {:.4}  STED {:.5} (s {:.5}, t {:.5})  deblocked: KG {:.4} STED {:.5}  encode {:.2}s decode {:.2}s",
+            r.plain.kg, r.plain.sted, r.plain.sted_spatial, r.plain.sted_temporal, r.deblocked.kg, r.deblocked.sted,
+            r.encode_seconds, r.decode_seconds
+        );
+    }
+    if vf > 0 {
+        println!("  file {out_bytes} B = {:.4} bpfv", out_bytes as f64 * 8.0 / vf as f64);
+    }
+}
+
+fn run(command: Command) -> Result<()> {
+    match command {
+        Command::Inspect { file, read, json } => {
+            let opts = read.options();
+            let found: Vec<serde_json::Value> = if pipeline::is_sequence(&file) {
+                let l = pipeline::load(&file, &opts).map_err(|e| e.to_string())?;
+                l.items.iter().map(|(r, a)| item_json(r, a.frame_count)).collect()
+            } else {
+                let doc = Document::load(&file).map_err(|e| e.to_string())?;
+                let refs = gltf::find_animations(&doc, &opts).map_err(|e| e.to_string())?;
+                refs.iter().map(|r| item_json(r, r.frame_count)).collect()
+            };
+            if json {
+                println!("{}", serde_json::to_string_pretty(&json!({"file": file, "animations": found})).unwrap_or_default());
+            } else {
+                println!("{}: {} animation(s)", file.display(), found.len());
+                for f in &found {
+                    println!(
+                        "  mesh {} primitive {} clip {}: {} vertices, {} triangles, {} frames, {}",
+                        f["mesh"], f["primitive"], f["clip"], f["vertices"], f["triangles"], f["frames"], f["layout"].as_str().unwrap_or("")
+                    );
+                }
+            }
+            Ok(())
+        }
+        Command::Convert { input, output, read } => {
+            let t = Instant::now();
+            let l = pipeline::load(&input, &read.options()).map_err(|e| e.to_string())?;
+            let doc = pipeline::to_per_frame(&l).map_err(|e| e.to_string())?;
+            save(&doc, &output, &[&input])?;
+            let size = std::fs::metadata(&output).map(|m| m.len()).unwrap_or(0);
+            println!("{} -> {}: {} animation(s), {size} B, {:.2}s", input.display(), output.display(), l.items.len(), t.elapsed().as_secs_f64());
+            Ok(())
+        }
+        Command::Metrics { original, decoded, read, json } => {
+            let opts = read.options();
+            let a = pipeline::load(&original, &opts).map_err(|e| e.to_string())?;
+            let b = pipeline::load(&decoded, &opts).map_err(|e| e.to_string())?;
+            if a.items.len() != b.items.len() {
+                return Err(format!("{} has {} animations, {} has {}", original.display(), a.items.len(), decoded.display(), b.items.len()));
+            }
+            let mut rows = Vec::new();
+            for ((r, x), (_, y)) in a.items.iter().zip(&b.items) {
+                let file = decoded.display().to_string();
+                let ctx = StedContext::new(x, &StedParams::default()).map_err(|e| format!("{}: {e}", original.display()))?;
+                let q = pipeline::measure(x, y, &ctx, &file).map_err(|e| e.to_string())?;
+                rows.push(json!({"mesh": r.mesh, "primitive": r.primitive, "clip": r.clip_name, "metrics": q}));
+            }
+            if json {
+                println!("{}", serde_json::to_string_pretty(&rows).unwrap_or_default());
+            } else {
+                for r in &rows {
+                    let m = &r["metrics"];
+                    println!(
+                        "mesh {} primitive {} clip {}: KG {:.6} STED {:.6} (spatial {:.6}, temporal {:.6}) max {:.6e} rms {:.6e}",
+                        r["mesh"], r["primitive"], r["clip"], m["kg"].as_f64().unwrap_or(f64::NAN), m["sted"].as_f64().unwrap_or(f64::NAN),
+                        m["sted_spatial"].as_f64().unwrap_or(f64::NAN), m["sted_temporal"].as_f64().unwrap_or(f64::NAN),
+                        m["max_error"].as_f64().unwrap_or(f64::NAN), m["rms_error"].as_f64().unwrap_or(f64::NAN)
+                    );
+                }
+            }
+            Ok(())
+        }
+        Command::Encode { inputs, output, quality, error, clusters, feature_bits, basis_bits, segment_frames, read, report, json } => {
+            let mut params = params_of(quality);
+            if let Some(x) = error {
+                params.pca_error = x;
+            }
+            if let Some(x) = clusters {
+                params.clusters = x;
+            }
+            if let Some(x) = feature_bits {
+                params.feature_bits = x;
+            }
+            if let Some(x) = basis_bits {
+                params.basis_bits = x;
+            }
+            if let Some(x) = segment_frames {
+                params.segment_frames = x;
+            }
+            let many = inputs.len() > 1 || output.is_dir();
+            if many {
+                std::fs::create_dir_all(&output).map_err(|e| format!("{}: {e}", output.display()))?;
+            }
+            let opts = read.options();
+            let pb = progress(inputs.len() as u64, "encoding");
+            let results: Vec<(PathBuf, std::result::Result<(PathBuf, u64, Vec<ItemReport>), String>)> = inputs
+                .par_iter()
+                .map(|input| {
+                    let out = if many {
+                        let stem = input.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "out".into());
+                        output.join(format!("{stem}.glb"))
+                    } else {
+                        output.clone()
+                    };
+                    let r = (|| {
+                        let l = pipeline::load(input, &opts).map_err(|e| e.to_string())?;
+                        let (doc, reports) = pipeline::encode(&l, &params, &input.display().to_string()).map_err(|e| e.to_string())?;
+                        save(&doc, &out, &[input])?;
+                        let size = std::fs::metadata(&out).map(|m| m.len()).unwrap_or(0);
+                        Ok((out, size, reports))
+                    })();
+                    pb.inc(1);
+                    (input.clone(), r)
+                })
+                .collect();
+            pb.finish_and_clear();
+            let mut failed = 0;
+            let mut all = Vec::new();
+            for (input, r) in &results {
+                match r {
+                    Ok((out, size, reports)) => {
+                        if !json {
+                            print_items(&format!("{} -> {}", input.display(), out.display()), *size, reports);
+                        }
+                        all.push(json!({"input": input, "output": out, "bytes": size, "params": params, "items": reports}));
+                    }
+                    Err(e) => {
+                        failed += 1;
+                        eprintln!("error: {e}");
+                        all.push(json!({"input": input, "error": e}));
+                    }
+                }
+            }
+            let value = json!({"files": all});
+            if let Some(p) = report {
+                write_report(&p, &value)?;
+            }
+            if json {
+                println!("{}", serde_json::to_string_pretty(&value).unwrap_or_default());
+            } else {
+                println!("encoded {} of {} file(s)", results.len() - failed, results.len());
+            }
+            if failed > 0 {
+                return Err(format!("{failed} file(s) failed"));
+            }
+            Ok(())
+        }
+        Command::Decode { input, output, deblock, no_deblock } => {
+            let t = Instant::now();
+            let mode = if no_deblock || deblock == DeblockArg::Off { DeblockMode::Off } else { DeblockMode::Paper };
+            let doc = Document::load(&input).map_err(|e| e.to_string())?;
+            let (out, streams) = pipeline::decode(&doc, mode, &DeblockParams::default()).map_err(|e| e.to_string())?;
+            save(&out, &output, &[&input])?;
+            println!(
+                "{} -> {}: {} stream(s) decoded, deblocking {:?}, {:.2}s",
+                input.display(), output.display(), streams.len(), mode, t.elapsed().as_secs_f64()
+            );
+            Ok(())
+        }
+        Command::Roundtrip { input, output, quality, read, report, json } => {
+            let params = params_of(quality);
+            let l = pipeline::load(&input, &read.options()).map_err(|e| e.to_string())?;
+            let (compressed, reports) = pipeline::encode(&l, &params, &input.display().to_string()).map_err(|e| e.to_string())?;
+            let compressed_bytes = compressed.to_glb().map_err(|e| e.to_string())?.len() as u64;
+            let (decoded, _) = pipeline::decode(&compressed, DeblockMode::Paper, &DeblockParams::default()).map_err(|e| e.to_string())?;
+            save(&decoded, &output, &[&input])?;
+            let value = json!({"input": input, "output": output, "compressed_bytes": compressed_bytes, "params": params, "items": reports});
+            if let Some(p) = report {
+                write_report(&p, &value)?;
+            }
+            if json {
+                println!("{}", serde_json::to_string_pretty(&value).unwrap_or_default());
+            } else {
+                print_items(&format!("{} -> {}", input.display(), output.display()), compressed_bytes, &reports);
+            }
+            Ok(())
+        }
+        Command::Sample { name, output } => {
+            let a = samples::generate(&name).ok_or_else(|| format!("unknown sample {name:?}; known: {}", samples::NAMES.join(", ")))?;
+            let l = pipeline::Loaded { doc: pipeline_document(&a, &name)?, items: Vec::new(), input_bytes: 0 };
+            let _ = l;
+            let tmp_dir = std::env::temp_dir();
+            let _ = tmp_dir;
+            let doc = sample_document(&a, &name)?;
+            save(&doc, &output, &[])?;
+            println!("{name}: {} vertices, {} triangles, {} frames -> {}", a.vertex_count, a.triangles.len(), a.frame_count, output.display());
+            Ok(())
+        }
+    }
+}
+
+fn item_json(r: &gltf::AnimationRef, frames: usize) -> serde_json::Value {
+    json!({
+        "mesh": r.mesh, "primitive": r.primitive, "node": r.node, "clip": r.clip_name, "clip_index": r.clip,
+        "vertices": r.vertex_count, "triangles": r.triangle_count, "frames": frames, "layout": r.layout.describe(),
+    })
+}
+
+fn pipeline_document(_a: &coddyac::Animation, _name: &str) -> Result<Document> {
+    Err("unused".into())
+}
+
+fn sample_document(a: &coddyac::Animation, name: &str) -> Result<Document> {
+    pipeline::document_with(a, name).map_err(|e| e.to_string())
+}

@@ -42,10 +42,6 @@ impl FrameSlots {
             (false, k) => Some(self.first_target + k),
         }
     }
-
-    fn path(&self) -> String {
-        format!("meshes[{}].primitives[{}]", self.mesh, self.primitive)
-    }
 }
 
 fn index(v: &Value, pointer: &str) -> Option<usize> {

@@ -1,0 +1,283 @@
+//! The main jobs as library calls: load any supported input, convert to per-frame glTF,
+//! encode into the extension, decode back (with deblocking), and measure. The CLI is a
+//! thin shell over these.
+
+use crate::animation::Animation;
+use crate::codec::{self, CodecError, Params, SectionSizes};
+use crate::deblock::{self, DeblockError, DeblockParams, DeblockTopology};
+use crate::gltf::{self, extension, AnimationRef, Document, GltfError, Layout, ReadOptions};
+use crate::metrics::{self, MetricsError, StedContext, StedParams};
+use crate::seq::{self, SeqError};
+use serde::Serialize;
+use serde_json::json;
+use std::path::Path;
+use std::time::Instant;
+
+/// Any failure of a main job, naming the file it concerns.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error(transparent)]
+    Gltf(#[from] GltfError),
+    #[error(transparent)]
+    Sequence(#[from] SeqError),
+    #[error("{file}: {source}")]
+    Codec { file: String, source: CodecError },
+    #[error("{file}: {source}")]
+    Metrics { file: String, source: MetricsError },
+    #[error("{file}: deblocking: {source}")]
+    Deblock { file: String, source: DeblockError },
+    #[error("{0}")]
+    Input(String),
+}
+
+/// An input document with the animations found in it.
+pub struct Loaded {
+    pub doc: Document,
+    pub items: Vec<(AnimationRef, Animation)>,
+    /// Size of the input file(s) in bytes.
+    pub input_bytes: u64,
+}
+
+/// True for inputs read as OBJ/PLY frame sequences (a folder, a glob, or one such file).
+pub fn is_sequence(path: &Path) -> bool {
+    let s = path.to_string_lossy();
+    path.is_dir()
+        || s.contains('*')
+        || s.contains('?')
+        || matches!(path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref(), Some("obj" | "ply"))
+}
+
+/// Loads a glTF file or an OBJ/PLY frame sequence.
+pub fn load(path: &Path, opts: &ReadOptions) -> Result<Loaded, Error> {
+    if is_sequence(path) {
+        let fps = opts.fps.unwrap_or(30.0);
+        let files = seq::list_frames(path)?;
+        let input_bytes = files.iter().filter_map(|f| std::fs::metadata(f).ok()).map(|m| m.len()).sum();
+        let anim = seq::read_sequence(path, fps)?;
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "frames".into());
+        let (doc, r) = document_for(&anim, &name);
+        return Ok(Loaded { doc, items: vec![(r, anim)], input_bytes });
+    }
+    let doc = Document::load(path)?;
+    let input_bytes = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+    let refs = gltf::find_animations(&doc, opts)?;
+    if refs.is_empty() {
+        return Err(Error::Input(format!("{}: no animated triangle mesh found", path.display())));
+    }
+    let items = refs
+        .into_iter()
+        .map(|r| {
+            let a = gltf::read_animation(&doc, &r, opts)?;
+            Ok((r, a))
+        })
+        .collect::<Result<Vec<_>, GltfError>>()?;
+    Ok(Loaded { doc, items, input_bytes })
+}
+
+/// A minimal document holding one static mesh (frame 0) that the writer then animates.
+fn document_for(anim: &Animation, name: &str) -> (Document, AnimationRef) {
+    let mut doc = Document {
+        json: json!({
+            "asset": {"version": "2.0", "generator": concat!("coddyac ", env!("CARGO_PKG_VERSION"))},
+            "scene": 0,
+            "scenes": [{"nodes": [0]}],
+            "nodes": [{"name": name, "mesh": 0}],
+            "meshes": [{"name": name, "primitives": [{"attributes": {"POSITION": 0}, "indices": 1, "mode": 4}]}],
+        }),
+        buffers: Vec::new(),
+        name: name.to_string(),
+        path: None,
+        base_dir: None,
+        glb: true,
+    };
+    let base: Vec<u8> = anim.frame(0).iter().flat_map(|x| x.to_le_bytes()).collect();
+    let view = doc.add_buffer_view(&base, Some(34962));
+    doc.add_accessor(json!({"bufferView": view, "componentType": 5126, "count": anim.vertex_count, "type": "VEC3"}));
+    let idx: Vec<u8> = anim.triangles.iter().flatten().flat_map(|i| i.to_le_bytes()).collect();
+    let view = doc.add_buffer_view(&idx, Some(34963));
+    doc.add_accessor(json!({"bufferView": view, "componentType": 5125, "count": anim.triangles.len() * 3, "type": "SCALAR"}));
+    let r = AnimationRef {
+        mesh: 0,
+        primitive: 0,
+        node: Some(0),
+        clip: None,
+        clip_name: Some(name.to_string()),
+        layout: Layout::PerFrameMorph,
+        vertex_count: anim.vertex_count,
+        triangle_count: anim.triangles.len(),
+        frame_count: anim.frame_count,
+        flipbook_nodes: Vec::new(),
+    };
+    (doc, r)
+}
+
+/// The input in the standard per-frame layout.
+pub fn to_per_frame(loaded: &Loaded) -> Result<Document, Error> {
+    let mut doc = loaded.doc.clone();
+    gltf::write_per_frame(&mut doc, &loaded.items)?;
+    Ok(doc)
+}
+
+/// How the decoder post-processes cluster borders.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DeblockMode {
+    /// Frames as decoded.
+    Off,
+    /// The deblocking of the paper on every frame.
+    Paper,
+}
+
+/// Applies deblocking to decoded frames, on the welded mesh (seams and soups share
+/// positions there, so clusters are seen across them).
+pub fn deblock_decoded(d: &mut codec::Decoded, mode: DeblockMode, params: &DeblockParams, file: &str) -> Result<(), Error> {
+    if mode == DeblockMode::Off {
+        return Ok(());
+    }
+    let a = &mut d.animation;
+    let (v, f) = (a.vertex_count, a.frame_count);
+    let welded = d.welded_of.iter().map(|&w| w as usize + 1).max().unwrap_or(0);
+    let mut representative = vec![usize::MAX; welded];
+    for (i, &w) in d.welded_of.iter().enumerate() {
+        if representative[w as usize] == usize::MAX {
+            representative[w as usize] = i;
+        }
+    }
+    let labels: Vec<u32> = representative.iter().map(|&i| d.labels[i]).collect();
+    let mut frames = Vec::with_capacity(welded * f * 3);
+    for fr in 0..f {
+        for &i in &representative {
+            frames.extend_from_slice(&a.position(fr, i));
+        }
+    }
+    let err = |source| Error::Deblock { file: file.to_string(), source };
+    let topo = DeblockTopology::new(welded, &d.welded_triangles, &labels).map_err(err)?;
+    deblock::deblock_frames(&topo, &mut frames, welded, params, None).map_err(err)?;
+    for fr in 0..f {
+        for i in 0..v {
+            let w = d.welded_of[i] as usize;
+            let src = (fr * welded + w) * 3;
+            let dst = (fr * v + i) * 3;
+            a.positions[dst..dst + 3].copy_from_slice(&frames[src..src + 3]);
+        }
+    }
+    Ok(())
+}
+
+/// Errors of decoded against original, for reports.
+#[derive(Clone, Debug, Serialize)]
+pub struct Quality {
+    pub kg: f64,
+    pub sted: f64,
+    pub sted_spatial: f64,
+    pub sted_temporal: f64,
+    pub max_error: f64,
+    pub rms_error: f64,
+}
+
+pub fn measure(original: &Animation, decoded: &Animation, ctx: &StedContext, file: &str) -> Result<Quality, Error> {
+    let err = |source| Error::Metrics { file: file.to_string(), source };
+    let s = ctx.sted(&decoded.positions).map_err(err)?;
+    let ve = metrics::vertex_error(original, decoded).map_err(err)?;
+    Ok(Quality {
+        kg: metrics::kg(original, decoded).map_err(err)?,
+        sted: s.sted,
+        sted_spatial: s.spatial,
+        sted_temporal: s.temporal,
+        max_error: ve.max,
+        rms_error: ve.rms,
+    })
+}
+
+/// What encoding did to one clip of one primitive.
+#[derive(Clone, Debug, Serialize)]
+pub struct ItemReport {
+    pub mesh: usize,
+    pub primitive: usize,
+    pub clip: Option<String>,
+    pub layout: String,
+    pub vertices: usize,
+    pub triangles: usize,
+    pub frames: usize,
+    pub clusters: usize,
+    pub basis_sizes: Vec<Vec<usize>>,
+    pub sections: SectionSizes,
+    pub stream_bytes: usize,
+    pub stream_bpfv: f64,
+    /// Decoded without deblocking.
+    pub plain: Quality,
+    /// Decoded with the paper's deblocking.
+    pub deblocked: Quality,
+    pub encode_seconds: f64,
+    pub decode_seconds: f64,
+}
+
+/// Encodes every item of `loaded` into a compressed document.
+pub fn encode(loaded: &Loaded, params: &Params, file: &str) -> Result<(Document, Vec<ItemReport>), Error> {
+    let mut doc = to_per_frame(loaded)?;
+    let slots = extension::locate(&doc, &loaded.items)?;
+    let cerr = |source| Error::Codec { file: file.to_string(), source };
+    let mut reports = Vec::new();
+    let mut decoded_frames = Vec::new();
+    let mut streams = Vec::new();
+    for (r, a) in &loaded.items {
+        let t = Instant::now();
+        let e = codec::encode_with_report(a, params).map_err(cerr)?;
+        let encode_seconds = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let mut d = codec::decode(&e.bytes).map_err(cerr)?;
+        let decode_seconds = t.elapsed().as_secs_f64();
+        let ctx = StedContext::new(a, &StedParams::default()).map_err(|source| Error::Metrics { file: file.to_string(), source })?;
+        let plain = measure(a, &d.animation, &ctx, file)?;
+        let as_decoded = d.animation.clone();
+        deblock_decoded(&mut d, DeblockMode::Paper, &DeblockParams::default(), file)?;
+        let deblocked = measure(a, &d.animation, &ctx, file)?;
+        reports.push(ItemReport {
+            mesh: r.mesh,
+            primitive: r.primitive,
+            clip: r.clip_name.clone(),
+            layout: r.layout.describe().to_string(),
+            vertices: a.vertex_count,
+            triangles: a.triangles.len(),
+            frames: a.frame_count,
+            clusters: e.report.clusters,
+            basis_sizes: e.report.basis_sizes.clone(),
+            sections: e.report.sections.clone(),
+            stream_bytes: e.bytes.len(),
+            stream_bpfv: metrics::bpfv(e.bytes.len(), a.vertex_count, a.frame_count),
+            plain,
+            deblocked,
+            encode_seconds,
+            decode_seconds,
+        });
+        decoded_frames.push(as_decoded);
+        streams.push(e.bytes);
+    }
+    let attachments: Vec<extension::Attachment> = slots
+        .into_iter()
+        .zip(streams)
+        .zip(&decoded_frames)
+        .map(|((slots, stream), decoded)| extension::Attachment { slots, stream, decoded })
+        .collect();
+    extension::attach(&mut doc, &attachments)?;
+    Ok((doc, reports))
+}
+
+/// Decodes every stream of a compressed document into standard glTF.
+pub fn decode(doc: &Document, mode: DeblockMode, params: &DeblockParams) -> Result<(Document, Vec<(extension::StreamRef, Animation)>), Error> {
+    let file = doc.name.clone();
+    let streams = extension::streams(doc)?;
+    if streams.is_empty() {
+        return Err(Error::Input(format!("{file}: no {} streams in this file", extension::EXTENSION)));
+    }
+    let mut decoded = Vec::with_capacity(streams.len());
+    for s in streams {
+        let at = format!("{file}: meshes[{}].primitives[{}]", s.slots.mesh, s.slots.primitive);
+        let mut d = codec::decode(&s.bytes).map_err(|source| Error::Codec { file: at.clone(), source })?;
+        deblock_decoded(&mut d, mode, params, &at)?;
+        decoded.push((s, d.animation));
+    }
+    let mut out = doc.clone();
+    extension::fill(&mut out, &decoded)?;
+    Ok((out, decoded))
+}
