@@ -213,6 +213,11 @@ fn roundtrip(rel: &str, ext: &str) {
             }
         }
     }
+    // For checking outputs by hand (e.g. with the Khronos validator).
+    if let Ok(keep) = std::env::var("CODDYAC_KEEP_OUTPUT") {
+        let name = Path::new(rel).file_stem().unwrap().to_string_lossy().into_owned();
+        std::fs::copy(&out_path, Path::new(&keep).join(format!("{name}.{ext}"))).unwrap();
+    }
     std::fs::remove_dir_all(&dir).ok();
 }
 
