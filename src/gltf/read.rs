@@ -422,6 +422,11 @@ fn load_prim(doc: &Document, m: usize, p: usize, with_targets: bool, with_skin: 
     if !(4..=6).contains(&mode) {
         return Err(doc.err(&path, format!("mode TRIANGLES required, found {}", mode_name(mode))));
     }
+    if let Some(ext) = pj.get("extensions").and_then(Value::as_object).and_then(|e| {
+        e.keys().find(|k| *k == "KHR_draco_mesh_compression" || *k == "EXT_meshopt_compression")
+    }) {
+        return Err(doc.err(&path, format!("compressed geometry ({ext}) is not supported; decode it first")));
+    }
     let pos = get_index(pj.get("attributes").unwrap_or(&Value::Null), "POSITION", &doc.name, &path)?
         .ok_or_else(|| doc.err(&path, "attributes.POSITION missing"))?;
     let positions = read_finite(doc, pos, 3, &format!("{path}.attributes.POSITION"))?.values;
