@@ -198,6 +198,8 @@ fn roundtrip(rel: &str, ext: &str) {
         let b = read_animation(&back, br, &opts).unwrap();
         assert_eq!(b.triangles, a.triangles, "{rel}");
         assert!(same_bits(&b.times, &a.times), "{rel}: times");
+        // The writer stores every frame exactly, whatever the input layout.
+        assert!(same_bits(&b.positions, &a.positions), "{rel}: {r:?}: frames differ after writing");
         match r.layout {
             Layout::PerFrameMorph | Layout::MorphWeights | Layout::Flipbook => {
                 assert!(same_bits(&b.positions, &a.positions), "{rel}: {r:?}: frames differ after writing");

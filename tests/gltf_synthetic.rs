@@ -2,7 +2,7 @@
 //! sampling (LINEAR, CUBICSPLINE, sparse and normalised accessors), skin baking against
 //! a closed form, flipbooks.
 
-use coddyac::gltf::{find_animations, read_accessor_f32, read_animation, write_per_frame, Document, Layout, ReadOptions};
+use coddyac::gltf::{document_from_animation, find_animations, read_accessor_f32, read_animation, write_per_frame, Document, Layout, ReadOptions};
 use serde_json::{json, Value};
 use std::path::PathBuf;
 
@@ -77,7 +77,8 @@ fn rich_document() -> Document {
     let t11 = float_acc(&mut doc, &D1, "VEC3", 3);
     let tri_idx = u16_indices(&mut doc, &[0, 1, 2]);
     let tri = float_acc(&mut doc, &[0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 2.0, 0.0], "VEC3", 3);
-    let png = doc.add_buffer_view(b"\x89PNG\r\n\x1a\n opaque image bytes for the test", None);
+    // A real 1×1 PNG (the writer treats it as opaque bytes).
+    let png = doc.add_buffer_view(&[137, 80, 78, 71, 13, 10, 26, 10, 0, 0, 0, 13, 73, 72, 68, 82, 0, 0, 0, 1, 0, 0, 0, 1, 8, 2, 0, 0, 0, 144, 119, 83, 222, 0, 0, 0, 12, 73, 68, 65, 84, 120, 156, 99, 248, 223, 192, 0, 0, 4, 1, 1, 128, 197, 42, 24, 93, 0, 0, 0, 0, 73, 69, 78, 68, 174, 66, 96, 130], None);
     // LINEAR clip: keys 0, 0.5, 1.
     let lin_in = float_acc(&mut doc, &[0.0, 0.5, 1.0], "SCALAR", 1);
     let lin_out = float_acc(&mut doc, &[0.0, 0.0, 1.0, 0.25, 0.0, 1.0], "SCALAR", 1);
@@ -202,10 +203,8 @@ fn writer_keeps_everything_it_does_not_replace() {
         // Static mesh: same JSON shape and same accessor contents.
         let (bm, dm) = (&back.json["meshes"][1], &doc.json["meshes"][1]);
         assert_eq!(bm["name"], dm["name"]);
-        for key in ["POSITION"] {
-            let (b, d) = (bm["primitives"][0]["attributes"][key].as_u64().unwrap(), dm["primitives"][0]["attributes"][key].as_u64().unwrap());
-            assert_eq!(accessor_signature(&back, b as usize), accessor_signature(&doc, d as usize));
-        }
+        let (b, d) = (bm["primitives"][0]["attributes"]["POSITION"].as_u64().unwrap(), dm["primitives"][0]["attributes"]["POSITION"].as_u64().unwrap());
+        assert_eq!(accessor_signature(&back, b as usize), accessor_signature(&doc, d as usize));
         // Animated mesh: everything but POSITION, targets and weights stays.
         let (bm, dm) = (&back.json["meshes"][0], &doc.json["meshes"][0]);
         assert_eq!(without(bm, &["primitives", "weights"]), without(dm, &["primitives", "weights"]));
@@ -290,10 +289,10 @@ fn skin_is_baked_in_the_mesh_node_space() {
                 back([w0 * a[0] + w1 * b[0], w0 * a[1] + w1 * b[1], w0 * a[2] + w1 * b[2]])
             },
         ];
-        for v in 0..3 {
+        for (v, want) in expect.iter().enumerate() {
             let got = a.position(f, v);
             for k in 0..3 {
-                assert!((got[k] as f64 - expect[v][k]).abs() < 1e-5, "frame {f} vertex {v}: {got:?} vs {:?}", expect[v]);
+                assert!((got[k] as f64 - want[k]).abs() < 1e-5, "frame {f} vertex {v}: {got:?} vs {want:?}");
             }
         }
     }
@@ -306,9 +305,7 @@ fn skin_is_baked_in_the_mesh_node_space() {
     let back_refs = find_animations(&out, &ReadOptions::default()).unwrap();
     assert_eq!(back_refs.len(), 1);
     let b = read_animation(&out, &back_refs[0], &ReadOptions::default()).unwrap();
-    for (x, y) in a.positions.iter().zip(&b.positions) {
-        assert!((x - y).abs() <= 1e-6 * x.abs().max(1.0), "{x} vs {y}");
-    }
+    assert_eq!(frames_bits(&b), frames_bits(&a));
 }
 
 #[test]
@@ -359,4 +356,52 @@ fn flipbook_read_and_written() {
     let r = find_animations(&bad, &opts).unwrap();
     let e = read_animation(&bad, &r[0], &opts).unwrap_err().to_string();
     assert!(e.contains("meshes[2].primitives[0]") && e.contains("connectivity"), "{e}");
+}
+
+#[test]
+fn rest_pose_kept_as_base_when_frame_zero_cannot_reach_the_frames() {
+    // Vertex 0 sits at 1000 in frame 0 and at a small, finely resolved value in frame 1:
+    // 1000 + d cannot hit it in f32, the rest pose 0 + d can. The writer must keep the
+    // rest pose as base and give frame 0 a target of its own.
+    let mut doc = Document::from_slice(br#"{"asset":{"version":"2.0"}}"#, None, "far.gltf").unwrap();
+    let pos = float_acc(&mut doc, &[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0], "VEC3", 3);
+    let t0 = float_acc(&mut doc, &[1000.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], "VEC3", 3);
+    let t1 = float_acc(&mut doc, &[0.012_345_678, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], "VEC3", 3);
+    let input = float_acc(&mut doc, &[0.0, 1.0], "SCALAR", 1);
+    let output = float_acc(&mut doc, &[1.0, 0.0, 0.0, 1.0], "SCALAR", 1);
+    doc.json["meshes"] = json!([{"primitives": [{"attributes": {"POSITION": pos}, "targets": [{"POSITION": t0}, {"POSITION": t1}]}]}]);
+    doc.json["nodes"] = json!([{"mesh": 0}]);
+    doc.json["animations"] = json!([{"samplers": [{"input": input, "output": output, "interpolation": "STEP"}], "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}}]}]);
+    let opts = ReadOptions::default();
+    let refs = find_animations(&doc, &opts).unwrap();
+    let a = read_animation(&doc, &refs[0], &opts).unwrap();
+    assert_eq!(a.position(1, 0)[0], 0.012_345_678);
+    let mut out = doc.clone();
+    write_per_frame(&mut out, &[(refs[0].clone(), a.clone())]).unwrap();
+    assert_eq!(out.json["meshes"][0]["weights"].as_array().unwrap().len(), 2);
+    let back = find_animations(&out, &opts).unwrap();
+    let b = read_animation(&out, &back[0], &opts).unwrap();
+    assert_eq!(frames_bits(&b), frames_bits(&a));
+}
+
+#[test]
+fn new_document_from_a_sequence() {
+    let anim = coddyac::Animation {
+        vertex_count: 3,
+        frame_count: 3,
+        positions: (0..27).map(|i| (i as f32 * 0.37).sin()).collect(),
+        triangles: vec![[0, 1, 2]],
+        times: vec![0.0, 0.04, 0.08],
+        source: Default::default(),
+    };
+    let doc = document_from_animation(&anim, "seq.glb").unwrap();
+    keep(&doc, "synthetic-sequence.glb");
+    let back = Document::from_slice(&doc.to_glb().unwrap(), None, "seq.glb").unwrap();
+    let refs = find_animations(&back, &ReadOptions::default()).unwrap();
+    assert_eq!(refs.len(), 1);
+    assert_eq!(refs[0].clip_name.as_deref(), Some("frames"));
+    let b = read_animation(&back, &refs[0], &ReadOptions::default()).unwrap();
+    assert_eq!(frames_bits(&b), frames_bits(&anim));
+    assert_eq!(b.triangles, anim.triangles);
+    assert_eq!(b.times, anim.times);
 }

@@ -21,6 +21,9 @@ pub struct AccessorData<T> {
 /// (no bufferView): keeps a tiny hostile file from allocating gigabytes.
 const MAX_ZERO_VALUES: usize = 1 << 27;
 
+/// Decodes one component: (componentType, normalized, bytes) → value or message.
+type Converter<T> = dyn Fn(u64, bool, &[u8]) -> Result<T, String>;
+
 struct Header {
     count: usize,
     components: usize,
@@ -79,7 +82,7 @@ fn read_with<T: Copy>(
     doc: &Document,
     i: usize,
     zero: T,
-    conv: &dyn Fn(u64, bool, &[u8]) -> Result<T, String>,
+    conv: &Converter<T>,
 ) -> Result<AccessorData<T>, GltfError> {
     let path = format!("accessors[{i}]");
     let h = header(doc, i)?;

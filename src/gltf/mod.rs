@@ -22,7 +22,7 @@ mod write;
 
 pub use accessor::{read_accessor_f32, read_accessor_u32, AccessorData};
 pub use read::{find_animations, read_animation, AnimationRef, Layout, ReadOptions};
-pub use write::write_per_frame;
+pub use write::{document_from_animation, write_per_frame};
 
 use base64::Engine as _;
 use serde_json::{json, Map, Value};

@@ -117,12 +117,12 @@ impl Sampler {
             return Err(doc.err(&path, "input has no keys"));
         }
         if times.windows(2).any(|w| w[1] <= w[0]) {
-            return Err(doc.err(&format!("{path}.input"), "key times must strictly increase"));
+            return Err(doc.err(format!("{path}.input"), "key times must strictly increase"));
         }
         let out = read_accessor_f32(doc, output).map_err(|e| e.within(&format!("{path}.output")))?;
         let values = out.values;
         if let Some(k) = values.iter().position(|x| !x.is_finite()) {
-            return Err(doc.err(&format!("{path}.output"), format!("accessors[{output}]: value {k} is not finite")));
+            return Err(doc.err(format!("{path}.output"), format!("accessors[{output}]: value {k} is not finite")));
         }
         let per_key = if interp == Interp::Cubic { 3 } else { 1 } * times.len();
         if values.is_empty() || values.len() % per_key != 0 {
@@ -371,7 +371,7 @@ struct PrimGeom {
     skin_sets: Vec<(Vec<u32>, Vec<f32>)>,
 }
 
-fn prim_json<'a>(doc: &'a Document, m: usize, p: usize) -> Result<&'a Value, GltfError> {
+fn prim_json(doc: &Document, m: usize, p: usize) -> Result<&Value, GltfError> {
     let meshes = doc.list("meshes");
     let mesh = meshes.get(m).ok_or_else(|| doc.err("", format!("mesh {m} out of range ({} meshes)", meshes.len())))?;
     let prims = arr(mesh, "primitives");
@@ -575,7 +575,10 @@ fn visibility_tracks(doc: &Document, clip: &Clip) -> BTreeMap<usize, usize> {
 
 /// The flipbook of a clip: frame times and the node shown at each. `None` if the clip
 /// has fewer than two visibility-tracked mesh nodes.
-fn flipbook(doc: &Document, clip: &Clip, c: usize) -> Result<Option<(Vec<f32>, Vec<usize>)>, GltfError> {
+/// Frame times and the node shown at each.
+type Flipbook = (Vec<f32>, Vec<usize>);
+
+fn flipbook(doc: &Document, clip: &Clip, c: usize) -> Result<Option<Flipbook>, GltfError> {
     let tracks = visibility_tracks(doc, clip);
     if tracks.len() < 2 {
         return Ok(None);
@@ -671,8 +674,8 @@ pub fn find_animations(doc: &Document, opts: &ReadOptions) -> Result<Vec<Animati
                 continue;
             }
             let prims = arr(&doc.list("meshes")[m], "primitives");
-            for p in 0..prims.len() {
-                let has_targets = !arr(&prims[p], "targets").is_empty();
+            for (p, prim) in prims.iter().enumerate() {
+                let has_targets = !arr(prim, "targets").is_empty();
                 let layout = match (skin.is_some(), has_targets) {
                     (true, true) => Layout::SkinnedMorph,
                     (true, false) => Layout::Skinned,

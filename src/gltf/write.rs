@@ -4,10 +4,12 @@
 //! first clip, one morph target per further frame of every clip (float32 deltas with
 //! min/max), `mesh.weights` all zero, and per clip one LINEAR weights sampler with one key
 //! per frame and one-hot weights, on every node instancing the mesh. Deltas are chosen
-//! so that `base + delta` in f32 reproduces each frame bit for bit (see [`exact_delta`]);
-//! when that is impossible from frame 0 but possible from the primitive's original base
-//! POSITION (morph inputs whose first key is not the rest pose), that base is kept and
-//! frame 0 gets a target of its own.
+//! so that `base + delta` in f32 reproduces each frame bit for bit (see [`exact_delta`]).
+//! That is not always possible from frame 0 (from a base of 1000, no f32 delta lands on
+//! 0.0123457 exactly); for such coordinates the base takes the primitive's rest pose,
+//! else the vertex's value of least magnitude over the frames, else -0.0 (see
+//! [`choose_base`]), and frame 0 then gets a target of its own. So every frame of every
+//! input (per-frame, morph, skinned, sequences, decoder output) is stored exactly.
 //!
 //! Everything else stays: other meshes, nodes, materials, cameras, extras, extensions,
 //! the vertex order and other attributes (NORMAL, TEXCOORD…). Baked skinned primitives
@@ -64,6 +66,22 @@ pub(crate) fn exact_delta(base: f32, t: f32) -> Option<f32> {
         }
     }
     None
+}
+
+/// The base POSITION: frame 0 wherever every frame is reachable from it as `base + d` in
+/// f32; elsewhere (per coordinate) the rest pose, then the frame value of least
+/// magnitude, then -0.0 (from which every finite value is reachable: `-0 + d = d`).
+fn choose_base(frames: &[&[f32]], rest: &[f32]) -> Vec<f32> {
+    let reaches = |b: f32, i: usize| frames.iter().all(|f| exact_delta(b, f[i]).is_some());
+    (0..frames[0].len())
+        .map(|i| {
+            let smallest = frames.iter().map(|f| f[i]).fold(frames[0][i], |a, x| if x.abs() < a.abs() { x } else { a });
+            [frames[0][i], rest.get(i).copied().unwrap_or(-0.0), smallest]
+                .into_iter()
+                .find(|&b| reaches(b, i))
+                .unwrap_or(-0.0)
+        })
+        .collect()
 }
 
 /// Deltas of frame `frame` against `base`; returns whether all are exact.
@@ -222,36 +240,16 @@ pub fn write_per_frame(doc: &mut Document, items: &[(AnimationRef, Animation)]) 
         let mut plans: BTreeMap<usize, Plan> = BTreeMap::new();
         for (&p, row) in &table {
             let anims: Vec<&Animation> = row.iter().map(|i| &items[i.expect("checked")].1).collect();
-            let frame0 = anims[0].frame(0).to_vec();
-            let plan_for = |base: Vec<f32>, from_frame0: bool| {
-                let mut all_exact = true;
-                let ds: Vec<Vec<Vec<f32>>> = anims
-                    .iter()
-                    .map(|a| {
-                        (0..a.frame_count)
-                            .map(|k| {
-                                let (d, ex) = deltas(&base, a.frame(k));
-                                all_exact &= ex;
-                                d
-                            })
-                            .collect()
-                    })
-                    .collect();
-                (Plan { base, deltas: ds, from_frame0 }, all_exact)
-            };
-            let (plan, exact) = plan_for(frame0.clone(), true);
-            let plan = if exact {
-                plan
-            } else {
-                let pos = prims[p].pointer("/attributes/POSITION").and_then(Value::as_u64).unwrap_or(0) as usize;
-                let original = read_finite(doc, pos, 3, &format!("{mpath}.primitives[{p}].attributes.POSITION"))?.values;
-                let (alt, alt_exact) = plan_for(original, false);
-                if alt_exact {
-                    alt
-                } else {
-                    plan
-                }
-            };
+            let frames: Vec<&[f32]> = anims.iter().flat_map(|a| (0..a.frame_count).map(move |k| a.frame(k))).collect();
+            let pos = prims[p].pointer("/attributes/POSITION").and_then(Value::as_u64).unwrap_or(0) as usize;
+            let original = read_finite(doc, pos, 3, &format!("{mpath}.primitives[{p}].attributes.POSITION"))?.values;
+            let base = choose_base(&frames, &original);
+            let from_frame0 = base.iter().zip(frames[0]).all(|(a, b)| a.to_bits() == b.to_bits());
+            let ds = anims
+                .iter()
+                .map(|a| (0..a.frame_count).map(|k| deltas(&base, a.frame(k)).0).collect())
+                .collect();
+            let plan = Plan { base, deltas: ds, from_frame0 };
             plans.insert(p, plan);
         }
         let need_first = plans.values().any(|p| !p.from_frame0);
@@ -449,6 +447,36 @@ pub fn write_per_frame(doc: &mut Document, items: &[(AnimationRef, Animation)]) 
     prune_animations(doc)?;
     drop_meshes(doc, &detached_meshes);
     doc.compact()
+}
+
+/// A new document holding one animation (e.g. an OBJ/PLY sequence) in the per-frame
+/// layout: one mesh with one primitive (POSITION + UNSIGNED_INT indices), one node, one
+/// scene and one clip named after the animation's `source.clip_name`.
+pub fn document_from_animation(anim: &Animation, name: &str) -> Result<Document, GltfError> {
+    let mut doc = Document::from_slice(br#"{"asset":{"version":"2.0","generator":"coddyac"}}"#, None, name)?;
+    anim.validate().map_err(|e| doc.err("", e.to_string()))?;
+    let idx: Vec<u8> = anim.triangles.iter().flatten().flat_map(|i| i.to_le_bytes()).collect();
+    let iview = doc.add_buffer_view(&idx, Some(34963));
+    let indices = doc.add_accessor(json!({"bufferView": iview, "componentType": 5125, "count": anim.triangles.len() * 3, "type": "SCALAR"}));
+    let pos = add_float_accessor(&mut doc, anim.frame(0), "VEC3", 3, Some(ARRAY_BUFFER), true);
+    doc.json["meshes"] = json!([{"primitives": [{"attributes": {"POSITION": pos}, "indices": indices, "mode": 4}]}]);
+    doc.json["nodes"] = json!([{"mesh": 0}]);
+    doc.json["scenes"] = json!([{"nodes": [0]}]);
+    doc.json["scene"] = json!(0);
+    let r = AnimationRef {
+        mesh: 0,
+        primitive: 0,
+        node: Some(0),
+        clip: None,
+        clip_name: Some(anim.source.clip_name.clone().unwrap_or_else(|| "frames".into())),
+        layout: Layout::PerFrameMorph,
+        vertex_count: anim.vertex_count,
+        triangle_count: anim.triangles.len(),
+        frame_count: anim.frame_count,
+        flipbook_nodes: Vec::new(),
+    };
+    write_per_frame(&mut doc, &[(r, anim.clone())])?;
+    Ok(doc)
 }
 
 /// Removes samplers no channel uses (renumbering channels) and animations left empty.
