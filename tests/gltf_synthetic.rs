@@ -405,3 +405,44 @@ fn new_document_from_a_sequence() {
     assert_eq!(b.triangles, anim.triangles);
     assert_eq!(b.times, anim.times);
 }
+
+#[test]
+fn flipbook_by_node_visibility() {
+    // Same flipbook, shown by KHR_node_visibility animated through KHR_animation_pointer
+    // (boolean outputs as UNSIGNED_BYTE 0/1).
+    let mut doc = Document::from_slice(br#"{"asset":{"version":"2.0"},"extensionsUsed":["KHR_node_visibility","KHR_animation_pointer"]}"#, None, "vis.gltf").unwrap();
+    let idx = u16_indices(&mut doc, &[0, 1, 2]);
+    let mut meshes = Vec::new();
+    let mut frames = Vec::new();
+    for k in 0..2 {
+        let p: Vec<f32> = (0..9).map(|i| i as f32 * 0.1 + k as f32).collect();
+        let a = float_acc(&mut doc, &p, "VEC3", 3);
+        meshes.push(json!({"primitives": [{"attributes": {"POSITION": a}, "indices": idx}]}));
+        frames.push(p);
+    }
+    let t_in = float_acc(&mut doc, &[0.0, 0.5], "SCALAR", 1);
+    let v0 = doc.add_buffer_view(&[1, 0, 0, 0], None);
+    let v1 = doc.add_buffer_view(&[0, 1, 0, 0], None);
+    let o0 = doc.add_accessor(json!({"bufferView": v0, "componentType": 5121, "count": 2, "type": "SCALAR"}));
+    let o1 = doc.add_accessor(json!({"bufferView": v1, "componentType": 5121, "count": 2, "type": "SCALAR"}));
+    let ptr = |n: usize| json!({"path": "pointer", "extensions": {"KHR_animation_pointer": {"pointer": format!("/nodes/{n}/extensions/KHR_node_visibility/visible")}}});
+    doc.json["meshes"] = json!(meshes);
+    doc.json["nodes"] = json!([{"mesh": 0}, {"mesh": 1, "extensions": {"KHR_node_visibility": {"visible": false}}}]);
+    doc.json["scenes"] = json!([{"nodes": [0, 1]}]);
+    doc.json["animations"] = json!([{"name": "vis", "samplers": [
+        {"input": t_in, "output": o0, "interpolation": "STEP"}, {"input": t_in, "output": o1, "interpolation": "STEP"}],
+        "channels": [{"sampler": 0, "target": ptr(0)}, {"sampler": 1, "target": ptr(1)}]}]);
+    let opts = ReadOptions::default();
+    let refs = find_animations(&doc, &opts).unwrap();
+    assert_eq!(refs.len(), 1);
+    assert_eq!((refs[0].layout, refs[0].flipbook_nodes.clone()), (Layout::Flipbook, vec![0, 1]));
+    let a = read_animation(&doc, &refs[0], &opts).unwrap();
+    assert_eq!(a.positions, frames.concat());
+    let mut out = doc.clone();
+    write_per_frame(&mut out, &[(refs[0].clone(), a.clone())]).unwrap();
+    let chans = out.json["animations"][0]["channels"].as_array().unwrap();
+    assert!(chans.iter().all(|c| c["target"]["path"] == "weights"), "{chans:?}");
+    let back = find_animations(&out, &opts).unwrap();
+    let b = read_animation(&out, &back[0], &opts).unwrap();
+    assert_eq!(frames_bits(&b), frames_bits(&a));
+}
