@@ -198,6 +198,8 @@ fn roundtrip(rel: &str, ext: &str) {
         let b = read_animation(&back, br, &opts).unwrap();
         assert_eq!(b.triangles, a.triangles, "{rel}");
         assert!(same_bits(&b.times, &a.times), "{rel}: times");
+        // The writer stores every frame exactly, whatever the input layout.
+        assert!(same_bits(&b.positions, &a.positions), "{rel}: {r:?}: frames differ after writing");
         match r.layout {
             Layout::PerFrameMorph | Layout::MorphWeights | Layout::Flipbook => {
                 assert!(same_bits(&b.positions, &a.positions), "{rel}: {r:?}: frames differ after writing");
@@ -212,6 +214,11 @@ fn roundtrip(rel: &str, ext: &str) {
                 assert!(moved, "{rel}: {r:?}: baked frames do not move");
             }
         }
+    }
+    // For checking outputs by hand (e.g. with the Khronos validator).
+    if let Ok(keep) = std::env::var("CODDYAC_KEEP_OUTPUT") {
+        let name = Path::new(rel).file_stem().unwrap().to_string_lossy().into_owned();
+        std::fs::copy(&out_path, Path::new(&keep).join(format!("{name}.{ext}"))).unwrap();
     }
     std::fs::remove_dir_all(&dir).ok();
 }
