@@ -401,11 +401,7 @@ fn run(command: Command) -> Result<()> {
         }
         Command::Sample { name, output } => {
             let a = samples::generate(&name).ok_or_else(|| format!("unknown sample {name:?}; known: {}", samples::NAMES.join(", ")))?;
-            let l = pipeline::Loaded { doc: pipeline_document(&a, &name)?, items: Vec::new(), input_bytes: 0 };
-            let _ = l;
-            let tmp_dir = std::env::temp_dir();
-            let _ = tmp_dir;
-            let doc = sample_document(&a, &name)?;
+            let doc = gltf::document_from_animation(&a, &name).map_err(|e| e.to_string())?;
             save(&doc, &output, &[])?;
             println!("{name}: {} vertices, {} triangles, {} frames -> {}", a.vertex_count, a.triangles.len(), a.frame_count, output.display());
             Ok(())
@@ -418,12 +414,4 @@ fn item_json(r: &gltf::AnimationRef, frames: usize) -> serde_json::Value {
         "mesh": r.mesh, "primitive": r.primitive, "node": r.node, "clip": r.clip_name, "clip_index": r.clip,
         "vertices": r.vertex_count, "triangles": r.triangle_count, "frames": frames, "layout": r.layout.describe(),
     })
-}
-
-fn pipeline_document(_a: &coddyac::Animation, _name: &str) -> Result<Document> {
-    Err("unused".into())
-}
-
-fn sample_document(a: &coddyac::Animation, name: &str) -> Result<Document> {
-    pipeline::document_with(a, name).map_err(|e| e.to_string())
 }

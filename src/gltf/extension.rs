@@ -31,6 +31,10 @@ pub struct FrameSlots {
     /// The target of the first frame stored as a target.
     pub first_target: usize,
     pub frame_count: usize,
+    /// Frame 0 of this stream fills POSITION (true with `base_frame`; also set on the
+    /// first stream of a primitive none of whose streams has a base frame, so that the
+    /// raw POSITION need not be stored).
+    pub fills_position: bool,
 }
 
 impl FrameSlots {
@@ -99,7 +103,7 @@ pub fn locate(doc: &Document, items: &[(AnimationRef, Animation)]) -> Result<Vec
             .collect();
         let base_frame = shown.first().is_some_and(Option::is_none);
         let first_target = shown.iter().flatten().next().copied().unwrap_or(0);
-        let slots = FrameSlots { mesh: r.mesh, primitive: r.primitive, animation, sampler, base_frame, first_target, frame_count: a.frame_count };
+        let slots = FrameSlots { mesh: r.mesh, primitive: r.primitive, animation, sampler, base_frame, first_target, frame_count: a.frame_count, fills_position: base_frame };
         if (0..a.frame_count).any(|k| slots.target_of(k) != shown[k]) {
             return Err(doc.err(&path, "frames are not stored as one contiguous run of targets"));
         }
@@ -162,13 +166,11 @@ pub fn attach(doc: &mut Document, attachments: &[Attachment]) -> Result<(), Gltf
         let position = index(&prim, "/attributes/POSITION").ok_or_else(|| doc.err(&path, "attributes.POSITION missing"))?;
         let targets: Vec<usize> =
             arr(&prim, "targets").iter().map(|t| index(t, "/POSITION")).collect::<Option<_>>().ok_or_else(|| doc.err(&path, "a target has no POSITION"))?;
-        let base = list.iter().find(|a| a.slots.base_frame);
-        let base_positions: Vec<f32> = match base {
-            Some(a) => a.decoded.frame(0).to_vec(),
-            None => read_accessor_f32(doc, position)?.values,
-        };
+        // One stream fills POSITION with its decoded frame 0: the base-frame one, else the first.
+        let filler = list.iter().position(|a| a.slots.base_frame).unwrap_or(0);
+        let base_positions: Vec<f32> = list[filler].decoded.frame(0).to_vec();
         let mut streams = Vec::new();
-        for a in &list {
+        for (i, a) in list.iter().enumerate() {
             let s = &a.slots;
             for k in 0..s.frame_count {
                 let frame = a.decoded.frame(k);
@@ -194,12 +196,11 @@ pub fn attach(doc: &mut Document, attachments: &[Attachment]) -> Result<(), Gltf
                 "sampler": s.sampler,
                 "firstTarget": s.first_target,
                 "baseFrame": s.base_frame,
+                "fillsPosition": i == filler,
             }));
         }
-        if base.is_some() {
-            set_min_max(doc, position, &base_positions);
-            strip_data(doc, position);
-        }
+        set_min_max(doc, position, &base_positions);
+        strip_data(doc, position);
         if let Some(ind) = index(&prim, "/indices") {
             strip_data(doc, ind);
         }
@@ -237,11 +238,13 @@ pub fn streams(doc: &Document) -> Result<Vec<StreamRef>, GltfError> {
                 };
                 let view = field("bufferView")?;
                 let (animation, sampler, first_target) = (field("animation")?, field("sampler")?, field("firstTarget")?);
-                let base_frame = match s.get("baseFrame") {
-                    None => true,
-                    Some(Value::Bool(b)) => *b,
-                    Some(_) => return Err(doc.err(&spath, "baseFrame must be a boolean")),
+                let flag = |k: &str, default: bool| match s.get(k) {
+                    None => Ok(default),
+                    Some(Value::Bool(b)) => Ok(*b),
+                    Some(_) => Err(doc.err(&spath, format!("{k} must be a boolean"))),
                 };
+                let base_frame = flag("baseFrame", true)?;
+                let fills_position = flag("fillsPosition", base_frame)?;
                 let sampler_json = doc
                     .list("animations")
                     .get(animation)
@@ -255,7 +258,7 @@ pub fn streams(doc: &Document) -> Result<Vec<StreamRef>, GltfError> {
                     .and_then(Value::as_u64)
                     .ok_or_else(|| doc.err(&spath, "the sampler input accessor has no count"))? as usize;
                 let bytes = doc.buffer_view_bytes(view).map_err(|e| e.within(&format!("{spath}.bufferView")))?.to_vec();
-                out.push(StreamRef { slots: FrameSlots { mesh: m, primitive: p, animation, sampler, base_frame, first_target, frame_count }, bytes });
+                out.push(StreamRef { slots: FrameSlots { mesh: m, primitive: p, animation, sampler, base_frame, first_target, frame_count, fills_position }, bytes });
             }
         }
     }
@@ -303,7 +306,10 @@ pub fn fill(doc: &mut Document, decoded: &[(StreamRef, Animation)]) -> Result<()
                 ));
             }
         }
-        let base = list.iter().find(|d| d.0.slots.base_frame);
+        if list.iter().filter(|d| d.0.slots.fills_position).count() > 1 {
+            return Err(doc.err(&path, "more than one stream has fillsPosition"));
+        }
+        let base = list.iter().find(|d| d.0.slots.fills_position);
         let base_positions = match base {
             Some(d) => {
                 let b = d.1.frame(0).to_vec();
