@@ -33,7 +33,7 @@ fn main() {
     }
     for spec in args[2..].iter() {
         let parts: Vec<f64> = spec.split(',').map(|x| x.parse().unwrap()).collect();
-        let p = Params { pca_error: parts[0], clusters: parts[1] as usize, feature_bits: parts[2] as u8, basis_bits: parts[3] as u8, ..Params::default() };
+        let p = Params { pca_error: parts[0], clusters: parts[1] as usize, feature_bits: parts[2] as u8, basis_bits: parts[3] as u8, edge_adaptive_steps: parts.get(4).map_or(true, |&x| x != 0.0), ..Params::default() };
         let t = Instant::now();
         let e = codec::encode_with_report(&a, &p).unwrap();
         let te = t.elapsed().as_secs_f64();

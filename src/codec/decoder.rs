@@ -114,8 +114,12 @@ pub fn decode(bytes: &[u8], limits: &Limits) -> Result<Decoded, CodecError> {
     // Labels.
     let label_section = expect(&sections, 3, tag::LABELS)?;
     let mut dec = RangeDecoder::new(label_section.payload);
-    let labels = features::decode_labels(&mut dec, &conn.predictors, k)
-        .map_err(|s| CodecError::corrupt("LABL", label_section.offset, s))?;
+    let lerr = |s| CodecError::corrupt("LABL", label_section.offset, s);
+    let labels = features::decode_labels(&mut dec, &conn.predictors, k).map_err(lerr)?;
+    let exponents = features::decode_step_exponents(&mut dec, k).map_err(lerr)?;
+    if dec.overrun() {
+        return Err(lerr("labels end early".into()));
+    }
 
     // Bases and features, segment by segment.
     let basis_section = expect(&sections, 4, tag::BASIS)?;
@@ -125,6 +129,7 @@ pub fn decode(bytes: &[u8], limits: &Limits) -> Result<Decoded, CodecError> {
     let mut feature_dec = RangeDecoder::new(feature_section.payload);
     let mut feature_models = FeatureModels::default();
     let step = header.feature_step as f64;
+    let steps = super::cluster_steps(step, &exponents);
     let mut coded_positions = vec![0f32; coded * f * 3];
     let mut members: Vec<Vec<usize>> = vec![Vec::new(); k];
     for kk in 0..coded {
@@ -132,16 +137,16 @@ pub fn decode(bytes: &[u8], limits: &Limits) -> Result<Decoded, CodecError> {
             members[labels[kk] as usize].push(kk);
         }
     }
+    let parallelograms = features::parallelograms(coded, &conn.triangles);
     for range in segments(f, header.segment_frames as usize) {
         let dim = 3 * range.len();
-        let mean_step = step / (dim as f64).sqrt();
         let mut bases: Vec<ClusterBasis> = Vec::with_capacity(k);
-        for _ in 0..k {
+        for c in 0..k {
             let q = basis::decode(&mut basis_dec, &mut basis_models, dim, dim.min(super::MAX_BASIS))
                 .map_err(|s| CodecError::corrupt("BASE", basis_section.offset + basis_dec.position(), s))?;
-            bases.push(q.dequantise(mean_step));
+            bases.push(q.dequantise(steps[c] / (dim as f64).sqrt()));
         }
-        let mut geometry = SegmentGeometry::new(&conn.predictors, &labels, &bases, step);
+        let mut geometry = SegmentGeometry::new(&conn.predictors, &labels, &bases, &steps, &parallelograms);
         for kk in 0..coded {
             geometry.decode_vertex(&mut feature_dec, &mut feature_models, kk).ok_or_else(|| {
                 CodecError::corrupt("FEAT", feature_section.offset + feature_dec.position(), format!("vertex {kk}: bad feature residual"))
@@ -154,7 +159,7 @@ pub fn decode(bytes: &[u8], limits: &Limits) -> Result<Decoded, CodecError> {
                 ));
             }
         }
-        super::reconstruct(&bases, &members, &geometry.features, step, range.clone(), f, coded, &mut coded_positions);
+        super::reconstruct(&bases, &members, &geometry.features, &steps, range.clone(), f, coded, &mut coded_positions);
     }
     if basis_dec.overrun() {
         return Err(CodecError::corrupt("BASE", basis_section.offset, "basis data ends early"));

@@ -99,8 +99,17 @@ pub fn encode(anim: &Animation, params: &Params) -> Result<Encoded, CodecError> 
     for kk in 0..coded {
         labels[kk] = labels[features::root(&conn.predictors, kk)];
     }
+    // STED weighs edge-length errors relative to each edge: clusters of short edges
+    // get a finer step, in proportion to their mean edge length.
+    let exponents: Vec<i32> = cluster_edge_lengths(anim, &conn.triangles, &labels, source, k)
+        .iter()
+        .map(|&lc| if params.edge_adaptive_steps && lc > 0.0 { (4.0 * (lc / edge_length).log2()).round() as i32 } else { 0 })
+        .map(|e| e.clamp(-features::MAX_STEP_EXPONENT, features::MAX_STEP_EXPONENT))
+        .collect();
+    let steps = super::cluster_steps(feature_step, &exponents);
     let mut enc = RangeEncoder::new();
     features::encode_labels(&mut enc, &conn.predictors, &labels, k);
+    features::encode_step_exponents(&mut enc, &exponents);
     let label_bytes = enc.finish();
 
     // Per segment: PCA per cluster, basis coding, feature coding.
@@ -113,12 +122,14 @@ pub fn encode(anim: &Animation, params: &Params) -> Result<Encoded, CodecError> 
     let mut feature_enc = RangeEncoder::new();
     let mut feature_models = FeatureModels::default();
     let mut basis_sizes = Vec::new();
+    let parallelograms = features::parallelograms(coded, &conn.triangles);
     for range in segments(f, params.segment_frames) {
         let dim = 3 * range.len();
-        let mean_step = feature_step / (dim as f64).sqrt();
         let quantised: Vec<QuantisedBasis> = members
             .par_iter()
-            .map(|m| {
+            .zip(steps.par_iter())
+            .map(|(m, &step)| {
+                let mean_step = step / (dim as f64).sqrt();
                 let rows: Vec<f32> = m.iter().flat_map(|&kk| range.clone().flat_map(move |fr| anim.position(fr, source[kk]))).collect();
                 let pca = cluster_pca(&rows, dim, edge_length, params.pca_error, params.max_basis);
                 basis::quantise(&pca, params.basis_bits, mean_step)
@@ -128,7 +139,8 @@ pub fn encode(anim: &Animation, params: &Params) -> Result<Encoded, CodecError> 
         for q in &quantised {
             basis::encode(&mut basis_enc, &mut basis_models, q);
         }
-        let bases: Vec<ClusterBasis> = quantised.iter().map(|q| q.dequantise(mean_step)).collect();
+        let bases: Vec<ClusterBasis> =
+            quantised.iter().zip(&steps).map(|(q, &step)| q.dequantise(step / (dim as f64).sqrt())).collect();
         // Quantised feature vectors of every geometry vertex (in parallel), then coded in order.
         let targets: Vec<Vec<i32>> = (0..coded)
             .into_par_iter()
@@ -141,12 +153,12 @@ pub fn encode(anim: &Animation, params: &Params) -> Result<Encoded, CodecError> 
                 (0..b.projector.nrows())
                     .map(|j| {
                         let c: f64 = b.projector.row(j).iter().zip(t.iter().zip(&b.mean)).map(|(p, (x, m))| p * (x - m)).sum();
-                        features::quantise(c / feature_step)
+                        features::quantise(c / steps[labels[kk] as usize])
                     })
                     .collect()
             })
             .collect();
-        let mut geometry = SegmentGeometry::new(&conn.predictors, &labels, &bases, feature_step);
+        let mut geometry = SegmentGeometry::new(&conn.predictors, &labels, &bases, &steps, &parallelograms);
         for (kk, t) in targets.into_iter().enumerate() {
             geometry.encode_vertex(&mut feature_enc, &mut feature_models, kk, t);
         }
@@ -217,6 +229,30 @@ fn check_params(p: &Params) -> Result<(), CodecError> {
         return bad(format!("segment length {} must be in 1..={}", p.segment_frames, super::MAX_SEGMENT_FRAMES));
     }
     Ok(())
+}
+
+/// Mean length, over frames, of the edges inside each cluster (0 where a cluster has none).
+fn cluster_edge_lengths(anim: &Animation, triangles: &[[u32; 3]], labels: &[u32], source: &[usize], k: usize) -> Vec<f64> {
+    let mut edges: Vec<(u32, u32)> = triangles
+        .iter()
+        .flat_map(|t| [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])])
+        .filter(|&(a, b)| a != b && labels[a as usize] == labels[b as usize])
+        .map(|(a, b)| (a.min(b), a.max(b)))
+        .collect();
+    edges.sort_unstable();
+    edges.dedup();
+    let frames: Vec<usize> = (0..anim.frame_count).step_by(anim.frame_count.div_ceil(16).max(1)).collect();
+    let mut sum = vec![0f64; k];
+    let mut count = vec![0usize; k];
+    for &(a, b) in &edges {
+        let c = labels[a as usize] as usize;
+        for &fr in &frames {
+            let (p, q) = (anim.position(fr, source[a as usize]), anim.position(fr, source[b as usize]));
+            sum[c] += (0..3).map(|i| (p[i] as f64 - q[i] as f64).powi(2)).sum::<f64>().sqrt();
+            count[c] += 1;
+        }
+    }
+    sum.iter().zip(&count).map(|(s, &n)| if n > 0 { s / n as f64 } else { 0.0 }).collect()
 }
 
 fn bounding_diagonal(anim: &Animation) -> f64 {

@@ -36,6 +36,30 @@ fn label_bits(k: usize) -> u32 {
     (usize::BITS - (k.max(2) - 1).leading_zeros()).max(1)
 }
 
+/// Largest magnitude of a cluster's step exponent (quarter powers of two).
+pub const MAX_STEP_EXPONENT: i32 = 32;
+
+/// The per-cluster step exponents e_c: δ_c = δ · 2^(e_c / 4).
+pub fn encode_step_exponents(enc: &mut RangeEncoder, exponents: &[i32]) {
+    let mut m = IntModel::new();
+    for &e in exponents {
+        m.encode_signed(enc, e);
+    }
+}
+
+pub fn decode_step_exponents(dec: &mut RangeDecoder, k: usize) -> Result<Vec<i32>, String> {
+    let mut m = IntModel::new();
+    (0..k)
+        .map(|c| {
+            let e = m.decode_signed(dec).ok_or("bad step exponent")?;
+            if e.abs() > MAX_STEP_EXPONENT {
+                return Err(format!("cluster {c}: step exponent {e} out of range"));
+            }
+            Ok(e)
+        })
+        .collect()
+}
+
 pub fn encode_labels(enc: &mut RangeEncoder, predictors: &[Predictor], labels: &[u32], k: usize) {
     let mut same = [BitModel::default(); 2];
     let mut symbol = SymbolModel::new(label_bits(k));
@@ -111,23 +135,33 @@ pub struct SegmentGeometry<'a> {
     pub predictors: &'a [Predictor],
     pub labels: &'a [u32],
     pub bases: &'a [ClusterBasis],
-    pub step: f64,
+    /// Quantisation step δ_c of each cluster's feature vectors.
+    pub steps: &'a [f64],
+    /// For each vertex, every parallelogram (left, right, base) of earlier vertices.
+    pub parallelograms: &'a [Vec<[u32; 3]>],
     /// Quantised feature vector of each coded vertex (empty for copies).
     pub features: Vec<Vec<i32>>,
 }
 
 impl<'a> SegmentGeometry<'a> {
-    pub fn new(predictors: &'a [Predictor], labels: &'a [u32], bases: &'a [ClusterBasis], step: f64) -> Self {
-        SegmentGeometry { predictors, labels, bases, step, features: vec![Vec::new(); predictors.len()] }
+    pub fn new(
+        predictors: &'a [Predictor],
+        labels: &'a [u32],
+        bases: &'a [ClusterBasis],
+        steps: &'a [f64],
+        parallelograms: &'a [Vec<[u32; 3]>],
+    ) -> Self {
+        SegmentGeometry { predictors, labels, bases, steps, parallelograms, features: vec![Vec::new(); predictors.len()] }
     }
 
     /// Decoded trajectory of an already coded vertex.
     fn trajectory(&self, v: usize) -> Vec<f64> {
         let v = root(self.predictors, v);
-        let b = &self.bases[self.labels[v] as usize];
+        let cluster = self.labels[v] as usize;
+        let b = &self.bases[cluster];
         let mut t = b.mean.clone();
         for (j, &q) in self.features[v].iter().enumerate() {
-            let c = q as f64 * self.step;
+            let c = q as f64 * self.steps[cluster];
             for (x, e) in t.iter_mut().zip(b.basis.column(j).iter()) {
                 *x += c * e;
             }
@@ -140,7 +174,7 @@ impl<'a> SegmentGeometry<'a> {
         (0..b.projector.nrows())
             .map(|j| {
                 let c: f64 = b.projector.row(j).iter().zip(trajectory.iter().zip(&b.mean)).map(|(p, (t, m))| p * (t - m)).sum();
-                quantise(c / self.step)
+                quantise(c / self.steps[cluster])
             })
             .collect()
     }
@@ -151,11 +185,20 @@ impl<'a> SegmentGeometry<'a> {
         let n = self.bases[c as usize].basis.ncols();
         let same = |u: u32| self.labels[root(self.predictors, u as usize)] == c;
         let q = |u: u32| &self.features[root(self.predictors, u as usize)];
+        // Every parallelogram inside the cluster, averaged (rounded in integers, so both
+        // sides agree exactly): several predictions cancel part of each other's error.
+        let inside: Vec<&[u32; 3]> = self.parallelograms[v].iter().filter(|t| t.iter().all(|&u| same(u))).collect();
+        if !inside.is_empty() {
+            let count = inside.len() as i64;
+            let p = (0..n)
+                .map(|j| {
+                    let sum: i64 = inside.iter().map(|t| q(t[0])[j] as i64 + q(t[1])[j] as i64 - q(t[2])[j] as i64).sum();
+                    (2 * sum + count).div_euclid(2 * count).clamp(i32::MIN as i64, i32::MAX as i64) as i32
+                })
+                .collect();
+            return (0, p);
+        }
         match self.predictors[v] {
-            Predictor::Parallelogram { left, right, base } if same(left) && same(right) && same(base) => {
-                let p = (0..n).map(|j| q(left)[j].wrapping_add(q(right)[j]).wrapping_sub(q(base)[j])).collect();
-                (0, p)
-            }
             Predictor::Parallelogram { left, right, base } => {
                 if let Some(&u) = [left, right].iter().find(|&&u| same(u)) {
                     return (1, q(u).clone());
@@ -193,6 +236,39 @@ impl<'a> SegmentGeometry<'a> {
         self.features[v] = f;
         Some(())
     }
+}
+
+/// For each coded vertex k, the parallelograms (left, right, base) around it whose three
+/// vertices all come before k: each triangle (k, left, right) with the triangle across
+/// the edge (left, right) and its third vertex `base`.
+pub fn parallelograms(vertex_count: usize, triangles: &[[u32; 3]]) -> Vec<Vec<[u32; 3]>> {
+    use std::collections::HashMap;
+    let mut across: HashMap<(u32, u32), Vec<u32>> = HashMap::new();
+    for t in triangles {
+        for e in 0..3 {
+            let (a, b, c) = (t[e], t[(e + 1) % 3], t[(e + 2) % 3]);
+            across.entry((a.min(b), a.max(b))).or_default().push(c);
+        }
+    }
+    let mut out = vec![Vec::new(); vertex_count];
+    for t in triangles {
+        for e in 0..3 {
+            let (k, a, b) = (t[e], t[(e + 1) % 3], t[(e + 2) % 3]);
+            if (k as usize) >= vertex_count || a >= k || b >= k {
+                continue;
+            }
+            for &c in &across[&(a.min(b), a.max(b))] {
+                if c < k && c != a && c != b {
+                    out[k as usize].push([a, b, c]);
+                }
+            }
+        }
+    }
+    for list in &mut out {
+        list.sort_unstable();
+        list.dedup();
+    }
+    out
 }
 
 pub fn quantise(x: f64) -> i32 {

@@ -121,6 +121,11 @@ impl Header {
     }
 }
 
+/// δ_c = δ · 2^(e_c / 4).
+pub(crate) fn cluster_steps(step: f64, exponents: &[i32]) -> Vec<f64> {
+    exponents.iter().map(|&e| step * (e as f64 / 4.0).exp2()).collect()
+}
+
 /// The frame ranges of the segments.
 pub(crate) fn segments(frames: usize, segment_frames: usize) -> impl Iterator<Item = Range<usize>> {
     let s = segment_frames.max(1);
@@ -134,7 +139,7 @@ pub(crate) fn reconstruct(
     bases: &[ClusterBasis],
     members: &[Vec<usize>],
     features: &[Vec<i32>],
-    step: f64,
+    steps: &[f64],
     range: Range<usize>,
     _frames: usize,
     coded: usize,
@@ -144,7 +149,8 @@ pub(crate) fn reconstruct(
     let blocks: Vec<nalgebra::DMatrix<f64>> = bases
         .par_iter()
         .zip(members.par_iter())
-        .map(|(b, m)| {
+        .zip(steps.par_iter())
+        .map(|((b, m), &step)| {
             let n = b.basis.ncols();
             let q = nalgebra::DMatrix::from_fn(n, m.len(), |j, i| features[m[i]][j] as f64 * step);
             let mut t = &b.basis * q;

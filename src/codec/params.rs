@@ -21,6 +21,8 @@ pub struct Params {
     pub segment_frames: usize,
     /// Upper bound on the basis size of any cluster.
     pub max_basis: usize,
+    /// Scale each cluster's feature step by its mean edge length (finer where edges are short).
+    pub edge_adaptive_steps: bool,
 }
 
 /// Named settings for `--quality`.
@@ -46,9 +48,9 @@ impl Params {
     pub fn preset(q: Quality) -> Params {
         let base = Params::default();
         match q {
-            Quality::Low => Params { pca_error: 0.08, feature_bits: 9, basis_bits: 8, clusters: 12, ..base },
+            Quality::Low => Params { pca_error: 0.06, feature_bits: 9, basis_bits: 9, clusters: 16, ..base },
             Quality::Medium => base,
-            Quality::High => Params { pca_error: 0.01, feature_bits: 12, basis_bits: 11, clusters: 20, ..base },
+            Quality::High => Params { pca_error: 0.01, feature_bits: 12, basis_bits: 11, clusters: 24, ..base },
         }
     }
 }
@@ -56,12 +58,13 @@ impl Params {
 impl Default for Params {
     fn default() -> Self {
         Params {
-            pca_error: 0.03,
-            clusters: 16,
-            feature_bits: 10,
-            basis_bits: 9,
+            pca_error: 0.02,
+            clusters: 24,
+            feature_bits: 11,
+            basis_bits: 11,
             segment_frames: 256,
             max_basis: 200,
+            edge_adaptive_steps: true,
         }
     }
 }
