@@ -53,8 +53,28 @@ enum QualityArg {
 
 #[derive(Clone, Copy, ValueEnum, PartialEq)]
 enum DeblockArg {
+    /// Signalled where the stream has flags, the paper's otherwise.
+    Auto,
+    /// No deblocking.
     Off,
+    /// The paper's deblocking on every frame.
     Paper,
+    /// Only the frames the encoder flagged (where deblocking lowers STED).
+    Signalled,
+    /// Deblocking with each cluster's transforms smoothed over ±2 frames.
+    Smoothed,
+}
+
+impl DeblockArg {
+    fn mode(self) -> Option<DeblockMode> {
+        match self {
+            DeblockArg::Auto => None,
+            DeblockArg::Off => Some(DeblockMode::Off),
+            DeblockArg::Paper => Some(DeblockMode::Paper),
+            DeblockArg::Signalled => Some(DeblockMode::Signalled),
+            DeblockArg::Smoothed => Some(DeblockMode::Smoothed),
+        }
+    }
 }
 
 #[derive(Subcommand)]
@@ -124,8 +144,8 @@ enum Command {
         input: PathBuf,
         #[arg(short, long)]
         output: PathBuf,
-        /// Border post-process: the paper's deblocking, or none.
-        #[arg(long, value_enum, default_value = "paper")]
+        /// Border post-process (default: signalled where the stream has flags, the paper's otherwise).
+        #[arg(long, value_enum, default_value = "auto")]
         deblock: DeblockArg,
         /// Short for --deblock off.
         #[arg(long)]
@@ -217,13 +237,20 @@ fn print_items(file: &str, out_bytes: u64, reports: &[ItemReport]) {
         );
         let s = &r.sections;
         println!(
-            "    stream {} B (connectivity {}, labels {}, basis {}, features {}, times {}, header {}) = {:.4} bpfv",
-            r.stream_bytes, s.connectivity, s.labels, s.basis, s.features, s.times, s.header, r.stream_bpfv
+            "    stream {} B (connectivity {}, labels {}, basis {}, features {}, deblock flags {}, times {}, header {}) = {:.4} bpfv",
+            r.stream_bytes, s.connectivity, s.labels, s.basis, s.features, s.deblock, s.times, s.header, r.stream_bpfv
         );
         println!(
-            "    KG {:.4}  STED {:.5} (s {:.5}, t {:.5})  deblocked: KG {:.4} STED {:.5}  encode {:.2}s decode {:.2}s",
-            r.plain.kg, r.plain.sted, r.plain.sted_spatial, r.plain.sted_temporal, r.deblocked.kg, r.deblocked.sted,
-            r.encode_seconds, r.decode_seconds
+            "    KG {:.4}  STED {:.5} (s {:.5}, t {:.5})  encode {:.2}s decode {:.2}s",
+            r.plain.kg, r.plain.sted, r.plain.sted_spatial, r.plain.sted_temporal, r.encode_seconds, r.decode_seconds
+        );
+        let signalled = match (&r.signalled, r.flagged_frames) {
+            (Some(q), Some(n)) => format!("  signalled ({n} of {} frames): KG {:.4} STED {:.5}", r.frames, q.kg, q.sted),
+            _ => String::new(),
+        };
+        println!(
+            "    deblocked: paper KG {:.4} STED {:.5}  smoothed KG {:.4} STED {:.5}{signalled}",
+            r.deblocked.kg, r.deblocked.sted, r.smoothed.kg, r.smoothed.sted
         );
     }
     if vf > 0 {
@@ -371,14 +398,12 @@ fn run(command: Command) -> Result<()> {
         }
         Command::Decode { input, output, deblock, no_deblock } => {
             let t = Instant::now();
-            let mode = if no_deblock || deblock == DeblockArg::Off { DeblockMode::Off } else { DeblockMode::Paper };
+            let mode = if no_deblock { Some(DeblockMode::Off) } else { deblock.mode() };
             let doc = Document::load(&input).map_err(|e| e.to_string())?;
             let (out, streams) = pipeline::decode(&doc, mode, &DeblockParams::default()).map_err(|e| e.to_string())?;
             save(&out, &output, &[&input])?;
-            println!(
-                "{} -> {}: {} stream(s) decoded, deblocking {:?}, {:.2}s",
-                input.display(), output.display(), streams.len(), mode, t.elapsed().as_secs_f64()
-            );
+            let how = mode.map_or("auto (signalled where flagged, else paper)".to_string(), |m| format!("{m:?}").to_lowercase());
+            println!("{} -> {}: {} stream(s) decoded, deblocking {how}, {:.2}s", input.display(), output.display(), streams.len(), t.elapsed().as_secs_f64());
             Ok(())
         }
         Command::Roundtrip { input, output, quality, read, report, json } => {
@@ -386,7 +411,7 @@ fn run(command: Command) -> Result<()> {
             let l = pipeline::load(&input, &read.options()).map_err(|e| e.to_string())?;
             let (compressed, reports) = pipeline::encode(&l, &params, &input.display().to_string()).map_err(|e| e.to_string())?;
             let compressed_bytes = compressed.to_glb().map_err(|e| e.to_string())?.len() as u64;
-            let (decoded, _) = pipeline::decode(&compressed, DeblockMode::Paper, &DeblockParams::default()).map_err(|e| e.to_string())?;
+            let (decoded, _) = pipeline::decode(&compressed, None, &DeblockParams::default()).map_err(|e| e.to_string())?;
             save(&decoded, &output, &[&input])?;
             let value = json!({"input": input, "output": output, "compressed_bytes": compressed_bytes, "params": params, "items": reports});
             if let Some(p) = report {

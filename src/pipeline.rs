@@ -4,7 +4,7 @@
 
 use crate::animation::Animation;
 use crate::codec::{self, CodecError, Params, SectionSizes};
-use crate::deblock::{self, DeblockError, DeblockParams, DeblockTopology};
+use crate::deblock::{DeblockError, DeblockParams};
 use crate::gltf::{self, extension, AnimationRef, Document, GltfError, Layout, ReadOptions};
 use crate::metrics::{self, MetricsError, StedContext, StedParams};
 use crate::seq::{self, SeqError};
@@ -118,50 +118,14 @@ pub fn to_per_frame(loaded: &Loaded) -> Result<Document, Error> {
     Ok(doc)
 }
 
-/// How the decoder post-processes cluster borders.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum DeblockMode {
-    /// Frames as decoded.
-    Off,
-    /// The deblocking of the paper on every frame.
-    Paper,
-}
+pub use crate::codec::DeblockMode;
 
-/// Applies deblocking to decoded frames, on the welded mesh (seams and soups share
-/// positions there, so clusters are seen across them).
-pub fn deblock_decoded(d: &mut codec::Decoded, mode: DeblockMode, params: &DeblockParams, file: &str) -> Result<(), Error> {
-    if mode == DeblockMode::Off {
-        return Ok(());
-    }
-    let a = &mut d.animation;
-    let (v, f) = (a.vertex_count, a.frame_count);
-    let welded = d.welded_of.iter().map(|&w| w as usize + 1).max().unwrap_or(0);
-    let mut representative = vec![usize::MAX; welded];
-    for (i, &w) in d.welded_of.iter().enumerate() {
-        if representative[w as usize] == usize::MAX {
-            representative[w as usize] = i;
-        }
-    }
-    let labels: Vec<u32> = representative.iter().map(|&i| d.labels[i]).collect();
-    let mut frames = Vec::with_capacity(welded * f * 3);
-    for fr in 0..f {
-        for &i in &representative {
-            frames.extend_from_slice(&a.position(fr, i));
-        }
-    }
-    let err = |source| Error::Deblock { file: file.to_string(), source };
-    let topo = DeblockTopology::new(welded, &d.welded_triangles, &labels).map_err(err)?;
-    deblock::deblock_frames(&topo, &mut frames, welded, params, None).map_err(err)?;
-    for fr in 0..f {
-        for i in 0..v {
-            let w = d.welded_of[i] as usize;
-            let src = (fr * welded + w) * 3;
-            let dst = (fr * v + i) * 3;
-            a.positions[dst..dst + 3].copy_from_slice(&frames[src..src + 3]);
-        }
-    }
-    Ok(())
+/// Deblocks decoded frames in place as `mode` says; `None` picks the signalled
+/// deblocking where the stream has flags and the paper's otherwise.
+pub fn deblock_decoded(d: &mut codec::Decoded, mode: Option<DeblockMode>, params: &DeblockParams, file: &str) -> Result<DeblockMode, Error> {
+    let mode = mode.unwrap_or(if d.signalling.is_some() { DeblockMode::Signalled } else { DeblockMode::Paper });
+    d.deblock(mode, params).map_err(|source| Error::Deblock { file: file.to_string(), source })?;
+    Ok(mode)
 }
 
 /// Errors of decoded against original, for reports.
@@ -206,8 +170,14 @@ pub struct ItemReport {
     pub stream_bpfv: f64,
     /// Decoded without deblocking.
     pub plain: Quality,
-    /// Decoded with the paper's deblocking.
+    /// Decoded with the paper's deblocking on every frame.
     pub deblocked: Quality,
+    /// Decoded with the deblocking the stream signals (only where it lowers STED).
+    pub signalled: Option<Quality>,
+    /// Frames flagged for deblocking, of `frames`.
+    pub flagged_frames: Option<usize>,
+    /// Decoded with deblocking and temporal smoothing of the cluster transforms.
+    pub smoothed: Quality,
     pub encode_seconds: f64,
     pub decode_seconds: f64,
 }
@@ -229,9 +199,17 @@ pub fn encode(loaded: &Loaded, params: &Params, file: &str) -> Result<(Document,
         let decode_seconds = t.elapsed().as_secs_f64();
         let ctx = StedContext::new(a, &StedParams::default()).map_err(|source| Error::Metrics { file: file.to_string(), source })?;
         let plain = measure(a, &d.animation, &ctx, file)?;
-        let as_decoded = d.animation.clone();
-        deblock_decoded(&mut d, DeblockMode::Paper, &DeblockParams::default(), file)?;
-        let deblocked = measure(a, &d.animation, &ctx, file)?;
+        let with = |mode| -> Result<Quality, Error> {
+            let mut x = d.clone();
+            deblock_decoded(&mut x, Some(mode), &DeblockParams::default(), file)?;
+            measure(a, &x.animation, &ctx, file)
+        };
+        let deblocked = with(DeblockMode::Paper)?;
+        let smoothed = with(DeblockMode::Smoothed)?;
+        let signalled = if d.signalling.is_some() { Some(with(DeblockMode::Signalled)?) } else { None };
+        let flagged_frames = d.signalling.as_ref().map(|s| s.flags.iter().filter(|&&f| f).count());
+        // The accessors' min/max describe what a decoder gives by default.
+        deblock_decoded(&mut d, None, &DeblockParams::default(), file)?;
         reports.push(ItemReport {
             mesh: r.mesh,
             primitive: r.primitive,
@@ -247,10 +225,13 @@ pub fn encode(loaded: &Loaded, params: &Params, file: &str) -> Result<(Document,
             stream_bpfv: metrics::bpfv(e.bytes.len(), a.vertex_count, a.frame_count),
             plain,
             deblocked,
+            signalled,
+            flagged_frames,
+            smoothed,
             encode_seconds,
             decode_seconds,
         });
-        decoded_frames.push(as_decoded);
+        decoded_frames.push(d.animation);
         streams.push(e.bytes);
     }
     let attachments: Vec<extension::Attachment> = slots
@@ -264,7 +245,7 @@ pub fn encode(loaded: &Loaded, params: &Params, file: &str) -> Result<(Document,
 }
 
 /// Decodes every stream of a compressed document into standard glTF.
-pub fn decode(doc: &Document, mode: DeblockMode, params: &DeblockParams) -> Result<(Document, Vec<(extension::StreamRef, Animation)>), Error> {
+pub fn decode(doc: &Document, mode: Option<DeblockMode>, params: &DeblockParams) -> Result<(Document, Vec<(extension::StreamRef, Animation)>), Error> {
     let file = doc.name.clone();
     let streams = extension::streams(doc)?;
     if streams.is_empty() {

@@ -39,7 +39,12 @@ pub fn step_of(exponent: u32) -> f64 {
 }
 
 /// Quantises one cluster's PCA.
-pub fn quantise(pca: &ClusterPca, basis_bits: u8, mean_step: f64) -> QuantisedBasis {
+/// Quantises one cluster's PCA; `None` when a value would not fit the wire range
+/// (coordinates very far from the origin at a very fine step).
+pub fn quantise(pca: &ClusterPca, basis_bits: u8, mean_step: f64) -> Option<QuantisedBasis> {
+    if pca.mean.iter().any(|&m| (m / mean_step).abs() > MAX_SAMPLE) {
+        return None;
+    }
     let mean = pca.mean.iter().map(|&m| quantise_value(m, mean_step)).collect();
     let first = pca.coefficient_rms.first().copied().unwrap_or(1.0);
     let e0 = 4.0 * basis_bits as f64;
@@ -52,11 +57,14 @@ pub fn quantise(pca: &ClusterPca, basis_bits: u8, mean_step: f64) -> QuantisedBa
         exponents.push(e);
         vectors.push(col.iter().map(|&x| quantise_value(x, step)).collect());
     }
-    QuantisedBasis { mean, exponents, vectors }
+    Some(QuantisedBasis { mean, exponents, vectors })
 }
 
+/// Quantised samples stay within ±2^29 so that every order-1 residual fits in i32.
+const MAX_SAMPLE: f64 = (1u32 << 29) as f64;
+
 fn quantise_value(x: f64, step: f64) -> i32 {
-    (x / step).round().clamp(i32::MIN as f64 + 1.0, i32::MAX as f64) as i32
+    (x / step).round().clamp(-MAX_SAMPLE, MAX_SAMPLE) as i32
 }
 
 impl QuantisedBasis {
@@ -126,12 +134,13 @@ fn residuals(q: &[i32], second_order: bool) -> Vec<i64> {
 fn encode_signal(enc: &mut RangeEncoder, order: &mut BitModel, model: &mut IntModel, q: &[i32]) {
     let cost = |r: &[i64]| r.iter().map(|x| x.unsigned_abs()).sum::<u64>();
     let (r1, r2) = (residuals(q, false), residuals(q, true));
-    let second = cost(&r2) < cost(&r1);
+    // Order-1 residuals always fit in i32 (samples are within ±2^29); order 2 is taken
+    // only when it is cheaper and all of its residuals fit too.
+    let fits = |r: &[i64]| r.iter().all(|&x| i32::try_from(x).is_ok());
+    let second = cost(&r2) < cost(&r1) && fits(&r2);
     enc.encode_bit(order, second);
     for r in if second { r2 } else { r1 } {
-        // Residuals of in-range values fit in i32 except in pathological cases, which
-        // the clamp in quantisation rules out for order 1; order 2 is only chosen when cheaper.
-        model.encode_signed(enc, r.clamp(i32::MIN as i64 + 1, i32::MAX as i64) as i32);
+        model.encode_signed(enc, r as i32);
     }
 }
 

@@ -78,6 +78,8 @@ pub fn decode(bytes: &[u8], limits: &Limits) -> Result<Decoded, CodecError> {
     )
     .map_err(|e| cerr(e.to_string()))?;
     let coded = conn.coded_vertex_count();
+    // Split copies make coded > V: bound the frames we decode into by them too.
+    limit(&conn_section, "coded vertex-frames", (coded as u64) * (f as u64), limits.max_vertex_frames)?;
     if conn.input_vertex.iter().any(|&w| w as usize >= welded_count) || conn.predictors.len() != coded {
         return Err(cerr("connectivity refers to vertices beyond the welded mesh".into()));
     }
@@ -164,8 +166,16 @@ pub fn decode(bytes: &[u8], limits: &Limits) -> Result<Decoded, CodecError> {
     if basis_dec.overrun() {
         return Err(CodecError::corrupt("BASE", basis_section.offset, "basis data ends early"));
     }
-    if sections.len() > 6 {
-        return Err(CodecError::corrupt("stream", sections[6].offset, format!("unexpected section {}", tag_name(sections[6].tag))));
+    let signalling = match sections.get(6) {
+        Some(s) if s.tag == tag::DEBLOCK => {
+            let mut r = ByteReader::new(s, "DBLK");
+            Some(super::signal::read_section(&mut r, f)?)
+        }
+        Some(s) => return Err(CodecError::corrupt("stream", s.offset, format!("unexpected section {}", tag_name(s.tag)))),
+        None => None,
+    };
+    if sections.len() > 7 {
+        return Err(CodecError::corrupt("stream", sections[7].offset, format!("unexpected section {}", tag_name(sections[7].tag))));
     }
 
     // Back to the input layout.
@@ -194,5 +204,6 @@ pub fn decode(bytes: &[u8], limits: &Limits) -> Result<Decoded, CodecError> {
         labels: input_labels,
         welded_of,
         welded_triangles,
+        signalling,
     })
 }

@@ -35,6 +35,8 @@ pub struct EncodeReport {
     pub average_edge_length: f64,
     pub sections: SectionSizes,
     pub bytes: usize,
+    /// Frames flagged for deblocking (when signalled).
+    pub deblock_flags: Option<Vec<bool>>,
 }
 
 /// A stream with its report.
@@ -125,7 +127,7 @@ pub fn encode(anim: &Animation, params: &Params) -> Result<Encoded, CodecError> 
     let parallelograms = features::parallelograms(coded, &conn.triangles);
     for range in segments(f, params.segment_frames) {
         let dim = 3 * range.len();
-        let quantised: Vec<QuantisedBasis> = members
+        let quantised: Option<Vec<QuantisedBasis>> = members
             .par_iter()
             .zip(steps.par_iter())
             .map(|(m, &step)| {
@@ -135,6 +137,9 @@ pub fn encode(anim: &Animation, params: &Params) -> Result<Encoded, CodecError> 
                 basis::quantise(&pca, params.basis_bits, mean_step)
             })
             .collect();
+        let quantised = quantised.ok_or_else(|| {
+            CodecError::invalid_input("coordinates too far from the origin for this many feature bits: lower the feature bits")
+        })?;
         basis_sizes.push(quantised.iter().map(|q| q.len()).collect());
         for q in &quantised {
             basis::encode(&mut basis_enc, &mut basis_models, q);
@@ -196,7 +201,26 @@ pub fn encode(anim: &Animation, params: &Params) -> Result<Encoded, CodecError> 
     w.section(tag::LABELS, label_bytes);
     w.section(tag::BASIS, basis_bytes);
     w.section(tag::FEATURES, feature_bytes);
-    let bytes = w.finish();
+    let mut bytes = w.finish();
+    let mut sections = sections;
+    let mut deblock_flags = None;
+    if params.signal_deblocking {
+        // Score deblocking on exactly what the decoder will see.
+        let decoded = super::decoder::decode(&bytes, &super::Limits::default())?;
+        if let Ok(ctx) = crate::metrics::StedContext::new(anim, &crate::metrics::StedParams::default()) {
+            let dp = crate::deblock::DeblockParams::default();
+            let flags = super::signal::choose_flags(anim, &decoded, &dp, &ctx)
+                .map_err(|e| CodecError::invalid_input(format!("deblocking: {e}")))?;
+            let section = super::signal::write_section(&super::Signalling { params: dp, flags: flags.clone() });
+            sections.deblock = section.len();
+            // Sections are appended: rewrite the count byte and add DBLK at the end.
+            bytes[6] += 1;
+            bytes.extend_from_slice(&tag::DEBLOCK);
+            bytes.extend_from_slice(&(section.len() as u32).to_le_bytes());
+            bytes.extend_from_slice(&section);
+            deblock_flags = Some(flags);
+        }
+    }
     let report = EncodeReport {
         vertices: v,
         frames: f,
@@ -210,6 +234,7 @@ pub fn encode(anim: &Animation, params: &Params) -> Result<Encoded, CodecError> 
         average_edge_length: edge_length,
         sections,
         bytes: bytes.len(),
+        deblock_flags,
     };
     Ok(Encoded { bytes, report })
 }

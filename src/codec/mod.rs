@@ -18,11 +18,13 @@ pub mod features;
 pub mod layout;
 pub mod params;
 pub mod pca;
+pub mod signal;
 pub mod stream;
 
 pub use encoder::{EncodeReport, Encoded};
 pub use error::{CodecError, ErrorKind};
 pub use params::{Params, Quality};
+pub use signal::{DeblockMode, Signalling};
 
 use crate::animation::Animation;
 use basis::ClusterBasis;
@@ -64,6 +66,15 @@ pub struct Decoded {
     pub welded_of: Vec<u32>,
     /// The triangles over welded vertices: the mesh that geometry work (deblocking) uses.
     pub welded_triangles: Vec<[u32; 3]>,
+    /// The deblocking the encoder signalled (parameters and one flag per frame), if any.
+    pub signalling: Option<Signalling>,
+}
+
+impl Decoded {
+    /// Deblocks the frames in place (see [`DeblockMode`]).
+    pub fn deblock(&mut self, mode: DeblockMode, paper: &crate::deblock::DeblockParams) -> Result<(), crate::deblock::DeblockError> {
+        signal::deblock_decoded(self, mode, paper)
+    }
 }
 
 /// Bytes of each section of a stream.

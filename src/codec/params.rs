@@ -23,6 +23,9 @@ pub struct Params {
     pub max_basis: usize,
     /// Scale each cluster's feature step by its mean edge length (finer where edges are short).
     pub edge_adaptive_steps: bool,
+    /// Run the paper's deblocking on the encoder's own decoded frames and signal, per
+    /// frame, where it lowers STED (the DBLK section).
+    pub signal_deblocking: bool,
 }
 
 /// Named settings for `--quality`.
@@ -65,6 +68,7 @@ impl Default for Params {
             segment_frames: 256,
             max_basis: 200,
             edge_adaptive_steps: true,
+            signal_deblocking: true,
         }
     }
 }

@@ -1,0 +1,166 @@
+//! Deblocking of decoded frames and the encoder's signalling of where it helps.
+//!
+//! Deblocking runs on the welded mesh (seams and triangle soups share positions there,
+//! so clusters meet across them). The encoder has the original: it deblocks every frame
+//! of its own decoded stream and flags the frames whose spatial STED falls; the DBLK
+//! section carries the flags and the deblocking parameters, and the decoder deblocks
+//! only the flagged frames, so that no frame gets worse.
+
+use super::entropy::{BitModel, RangeDecoder, RangeEncoder};
+use super::error::CodecError;
+use super::stream::{put_f32, ByteReader};
+use super::Decoded;
+use crate::animation::Animation;
+use crate::deblock::{self, DeblockError, DeblockParams, DeblockTopology, StopRule};
+use crate::metrics::StedContext;
+
+/// How the decoder post-processes cluster borders.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DeblockMode {
+    /// Frames as decoded.
+    Off,
+    /// The paper's deblocking on every frame.
+    Paper,
+    /// Only the frames the encoder flagged (the paper's deblocking with the stream's parameters).
+    Signalled,
+    /// The paper's deblocking with each cluster's rigid transforms averaged over ±2 frames
+    /// (on the flagged frames when the stream has flags, else on all).
+    Smoothed,
+}
+
+/// Window (frames each side) of the temporal smoothing of cluster transforms.
+pub const SMOOTHING_WINDOW: usize = 2;
+
+/// The deblocking signalled in a stream: the parameters the encoder scored with, and one flag per frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Signalling {
+    pub params: DeblockParams,
+    pub flags: Vec<bool>,
+}
+
+/// Welded view of decoded frames: the representative input vertex of each welded vertex.
+struct Welded {
+    representative: Vec<usize>,
+    labels: Vec<u32>,
+}
+
+fn welded(d: &Decoded) -> Welded {
+    let count = d.welded_of.iter().map(|&w| w as usize + 1).max().unwrap_or(0);
+    let mut representative = vec![usize::MAX; count];
+    for (i, &w) in d.welded_of.iter().enumerate() {
+        if representative[w as usize] == usize::MAX {
+            representative[w as usize] = i;
+        }
+    }
+    let labels = representative.iter().map(|&i| d.labels[i]).collect();
+    Welded { representative, labels }
+}
+
+fn welded_frames(a: &Animation, w: &Welded) -> Vec<f32> {
+    let mut out = Vec::with_capacity(w.representative.len() * a.frame_count * 3);
+    for fr in 0..a.frame_count {
+        for &i in &w.representative {
+            out.extend_from_slice(&a.position(fr, i));
+        }
+    }
+    out
+}
+
+fn unweld_frame(welded_frame: &[f32], welded_of: &[u32], out: &mut [f32]) {
+    for (i, &w) in welded_of.iter().enumerate() {
+        out[3 * i..3 * i + 3].copy_from_slice(&welded_frame[3 * w as usize..3 * w as usize + 3]);
+    }
+}
+
+/// Deblocks decoded frames in place as `mode` says. `Signalled` without flags in the
+/// stream leaves the frames as they are.
+pub fn deblock_decoded(d: &mut Decoded, mode: DeblockMode, paper: &DeblockParams) -> Result<(), DeblockError> {
+    let (params, flags) = match (mode, &d.signalling) {
+        (DeblockMode::Off, _) | (DeblockMode::Signalled, None) => return Ok(()),
+        (DeblockMode::Paper, _) | (DeblockMode::Smoothed, None) => (*paper, None),
+        (DeblockMode::Signalled | DeblockMode::Smoothed, Some(s)) => (s.params, Some(s.flags.clone())),
+    };
+    let w = welded(d);
+    let vw = w.representative.len();
+    let topo = DeblockTopology::new(vw, &d.welded_triangles, &w.labels)?;
+    let mut frames = welded_frames(&d.animation, &w);
+    if mode == DeblockMode::Smoothed {
+        deblock::deblock_frames_smoothed(&topo, &mut frames, vw, &params, SMOOTHING_WINDOW, flags.as_deref())?;
+    } else {
+        deblock::deblock_frames(&topo, &mut frames, vw, &params, flags.as_deref())?;
+    }
+    let a = &mut d.animation;
+    let n = a.vertex_count * 3;
+    for fr in 0..a.frame_count {
+        unweld_frame(&frames[fr * vw * 3..(fr + 1) * vw * 3], &d.welded_of, &mut a.positions[fr * n..(fr + 1) * n]);
+    }
+    Ok(())
+}
+
+/// Encoder side: flags the frames of `d` (the encoder's own decoded stream) whose spatial
+/// STED against `original` falls when deblocked.
+pub fn choose_flags(original: &Animation, d: &Decoded, params: &DeblockParams, ctx: &StedContext) -> Result<Vec<bool>, DeblockError> {
+    let w = welded(d);
+    let vw = w.representative.len();
+    let topo = DeblockTopology::new(vw, &d.welded_triangles, &w.labels)?;
+    let frames = welded_frames(&d.animation, &w);
+    let v = original.vertex_count;
+    deblock::choose_frame_flags(&topo, &frames, vw, original.frame_count, params, |f, candidate| {
+        let mut full = vec![0f32; v * 3];
+        unweld_frame(candidate, &d.welded_of, &mut full);
+        ctx.spatial_frame_sum(f, &full)
+    })
+}
+
+const RULE_PROSE: u8 = 0;
+const RULE_PSEUDOCODE: u8 = 1;
+
+/// The DBLK section: stop rule u8, threshold f32, frame count u32, then the flags range-coded.
+pub fn write_section(s: &Signalling) -> Vec<u8> {
+    let mut out = vec![match s.params.stop_rule {
+        StopRule::Prose => RULE_PROSE,
+        StopRule::Pseudocode => RULE_PSEUDOCODE,
+    }];
+    put_f32(&mut out, s.params.threshold as f32);
+    out.extend_from_slice(&(s.flags.len() as u32).to_le_bytes());
+    let mut enc = RangeEncoder::new();
+    let mut m = [BitModel::default(); 2];
+    let mut previous = false;
+    for &f in &s.flags {
+        enc.encode_bit(&mut m[previous as usize], f);
+        previous = f;
+    }
+    out.extend_from_slice(&enc.finish());
+    out
+}
+
+pub fn read_section(r: &mut ByteReader, frames: usize) -> Result<Signalling, CodecError> {
+    let stop_rule = match r.u8()? {
+        RULE_PROSE => StopRule::Prose,
+        RULE_PSEUDOCODE => StopRule::Pseudocode,
+        other => return Err(r.error(super::ErrorKind::Corrupt(format!("unknown deblocking stop rule {other}")))),
+    };
+    let threshold = r.f32()?;
+    if !(threshold.is_finite() && (0.0..1.0).contains(&threshold)) {
+        return Err(r.error(super::ErrorKind::Corrupt(format!("deblocking threshold {threshold} out of range"))));
+    }
+    let count = r.u32()? as usize;
+    if count != frames {
+        return Err(r.error(super::ErrorKind::Corrupt(format!("{count} deblocking flags for {frames} frames"))));
+    }
+    let at = r.offset();
+    let mut dec = RangeDecoder::new(r.rest());
+    let mut m = [BitModel::default(); 2];
+    let mut previous = false;
+    let flags: Vec<bool> = (0..frames)
+        .map(|_| {
+            previous = dec.decode_bit(&mut m[previous as usize]);
+            previous
+        })
+        .collect();
+    if dec.overrun() {
+        return Err(CodecError::corrupt("DBLK", at, "deblocking flags end early"));
+    }
+    Ok(Signalling { params: DeblockParams { threshold: threshold as f64, stop_rule, max_iterations: None }, flags })
+}
