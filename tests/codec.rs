@@ -129,3 +129,50 @@ fn bad_parameters_are_refused() {
         assert!(codec::encode(&a, &p).is_err());
     }
 }
+
+#[test]
+fn signalled_deblocking_never_makes_a_frame_worse() {
+    use coddyac::codec::DeblockMode;
+    use coddyac::deblock::DeblockParams;
+    for name in samples::NAMES {
+        let a = sample(name);
+        // A coarse setting, where clusters leave steps at their borders.
+        let p = Params { pca_error: 0.1, feature_bits: 8, basis_bits: 7, clusters: 8, ..Params::default() };
+        let bytes = codec::encode(&a, &p).unwrap();
+        let plain = codec::decode(&bytes).unwrap();
+        let s = plain.signalling.clone().expect("the encoder signals deblocking by default");
+        assert_eq!(s.flags.len(), a.frame_count);
+        let mut signalled = plain.clone();
+        signalled.deblock(DeblockMode::Signalled, &DeblockParams::default()).unwrap();
+        let ctx = metrics::StedContext::new(&a, &Default::default()).unwrap();
+        for f in 0..a.frame_count {
+            let (x, y) = (ctx.spatial_frame_sum(f, plain.animation.frame(f)), ctx.spatial_frame_sum(f, signalled.animation.frame(f)));
+            if s.flags[f] {
+                assert!(y < x, "{name} frame {f}: flagged but STED_s {y} not below {x}");
+            } else {
+                assert_eq!(plain.animation.frame(f), signalled.animation.frame(f), "{name} frame {f} changed without a flag");
+            }
+        }
+        // Without signalling there is no DBLK section, and `Signalled` then changes nothing.
+        let quiet = codec::decode(&codec::encode(&a, &Params { signal_deblocking: false, ..p.clone() }).unwrap()).unwrap();
+        assert!(quiet.signalling.is_none());
+    }
+}
+
+#[test]
+fn deblocking_is_independent_of_thread_count() {
+    use coddyac::codec::DeblockMode;
+    use coddyac::deblock::DeblockParams;
+    let a = sample("waving_cloth");
+    let d = codec::decode(&codec::encode(&a, &Params { clusters: 8, ..Params::default() }).unwrap()).unwrap();
+    let run = |n, mode| {
+        rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap().install(|| {
+            let mut x = d.clone();
+            x.deblock(mode, &DeblockParams::default()).unwrap();
+            x.animation.positions
+        })
+    };
+    for mode in [DeblockMode::Paper, DeblockMode::Signalled, DeblockMode::Smoothed] {
+        assert_eq!(run(1, mode), run(2, mode));
+    }
+}

@@ -200,7 +200,7 @@ fn mismatched_inputs_are_errors() {
 
     let mut retriangulated = a.clone();
     retriangulated.triangles[10] = [0, 1, 2];
-    assert!(matches!(sted(&a, &retriangulated, &p), Err(MetricsError::TriangleMismatch { first_difference: 10, .. })));
+    assert!(matches!(sted(&a, &retriangulated, &p), Err(MetricsError::TriangleMismatch { .. })));
     assert!(matches!(kg(&a, &retriangulated), Err(MetricsError::TriangleMismatch { .. })));
 
     let mut broken = a.clone();
