@@ -81,13 +81,27 @@ impl QuantisedBasis {
         let mean: Vec<f64> = self.mean.iter().map(|&q| q as f64 * mean_step).collect();
         let n = self.vectors.len();
         let basis = DMatrix::from_fn(dim, n, |d, j| self.vectors[j][d] as f64 * step_of(self.exponents[j]));
-        let gram = basis.transpose() * &basis;
+        // Plain loops, not a BLAS-style product: fused multiply-adds chosen at run time
+        // would make the projector, and so the predictions, differ between machines.
+        let gram = DMatrix::from_fn(n, n, |a, b| {
+            let mut s = 0f64;
+            for d in 0..dim {
+                s += basis[(d, a)] * basis[(d, b)];
+            }
+            s
+        });
         // A basis vector quantised to nothing makes the Gram matrix singular: the
         // pseudo-inverse then gives it zero weight.
         let inverse = gram.clone().cholesky().map(|c| c.inverse()).unwrap_or_else(|| {
             gram.pseudo_inverse(1e-12).unwrap_or_else(|_| DMatrix::zeros(n, n))
         });
-        let projector = inverse * basis.transpose();
+        let projector = DMatrix::from_fn(n, dim, |j, d| {
+            let mut s = 0f64;
+            for i in 0..n {
+                s += inverse[(j, i)] * basis[(d, i)];
+            }
+            s
+        });
         ClusterBasis { mean, basis, projector }
     }
 }

@@ -157,17 +157,25 @@ pub(crate) fn reconstruct(
     out: &mut [f32],
 ) {
     use rayon::prelude::*;
-    let blocks: Vec<nalgebra::DMatrix<f64>> = bases
+    // Plain loops in a fixed order (no run-time dispatched fused multiply-add), so that
+    // every machine decodes the same bits.
+    let dim = 3 * range.len();
+    let blocks: Vec<Vec<f64>> = bases
         .par_iter()
         .zip(members.par_iter())
         .zip(steps.par_iter())
         .map(|((b, m), &step)| {
             let n = b.basis.ncols();
-            let q = nalgebra::DMatrix::from_fn(n, m.len(), |j, i| features[m[i]][j] as f64 * step);
-            let mut t = &b.basis * q;
-            for mut col in t.column_iter_mut() {
-                for (x, a) in col.iter_mut().zip(&b.mean) {
-                    *x += a;
+            let mut t = vec![0f64; dim * m.len()];
+            for (i, &v) in m.iter().enumerate() {
+                let c: Vec<f64> = features[v].iter().map(|&q| q as f64 * step).collect();
+                let out = &mut t[i * dim..(i + 1) * dim];
+                out.copy_from_slice(&b.mean);
+                for j in 0..n {
+                    let col = b.basis.column(j);
+                    for (x, e) in out.iter_mut().zip(col.iter()) {
+                        *x += c[j] * e;
+                    }
                 }
             }
             t
@@ -178,7 +186,7 @@ pub(crate) fn reconstruct(
             for (s, fr) in range.clone().enumerate() {
                 let dst = (fr * coded + kk) * 3;
                 for c in 0..3 {
-                    out[dst + c] = t[(3 * s + c, i)] as f32;
+                    out[dst + c] = t[i * dim + 3 * s + c] as f32;
                 }
             }
         }

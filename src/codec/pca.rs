@@ -39,7 +39,7 @@ pub fn cluster_pca(rows: &[f32], dim: usize, edge_length: f64, threshold: f64, m
         return ClusterPca { mean, basis: DMatrix::zeros(dim, 0), coefficient_rms: Vec::new(), error };
     }
     let (values, vectors) = principal_directions(&s, limit);
-    let coefficients = &s * &vectors; // n × M
+    let coefficients = product(&s, &vectors, false); // n × M
     let mut chosen = 0;
     for j in 0..vectors.ncols() {
         if values[j] <= 1e-18 * values[0].max(1e-300) {
@@ -47,7 +47,11 @@ pub fn cluster_pca(rows: &[f32], dim: usize, edge_length: f64, threshold: f64, m
         }
         let y = coefficients.column(j);
         let e = vectors.column(j);
-        residual -= &y * e.transpose();
+        for d in 0..dim {
+            for i in 0..n {
+                residual[(i, d)] -= y[i] * e[d];
+            }
+        }
         chosen = j + 1;
         error = err_of(&residual);
         if error <= threshold {
@@ -64,14 +68,14 @@ pub fn cluster_pca(rows: &[f32], dim: usize, edge_length: f64, threshold: f64, m
 fn principal_directions(s: &DMatrix<f64>, m: usize) -> (Vec<f64>, DMatrix<f64>) {
     let (n, dim) = s.shape();
     let (values, vectors) = if n >= dim {
-        let c = s.transpose() * s;
+        let c = gram(s, true);
         let eig = SymmetricEigen::new(c);
         let order = descending(&eig.eigenvalues);
         let vals: Vec<f64> = order.iter().take(m).map(|&i| eig.eigenvalues[i].max(0.0)).collect();
         let vecs = DMatrix::from_fn(dim, vals.len(), |d, j| eig.eigenvectors[(d, order[j])]);
         (vals, vecs)
     } else {
-        let g = s * s.transpose();
+        let g = gram(s, false);
         let eig = SymmetricEigen::new(g);
         let order = descending(&eig.eigenvalues);
         let mut vals = Vec::new();
@@ -81,7 +85,8 @@ fn principal_directions(s: &DMatrix<f64>, m: usize) -> (Vec<f64>, DMatrix<f64>) 
             if lambda <= 0.0 {
                 break;
             }
-            let v = s.transpose() * eig.eigenvectors.column(i);
+            let u = eig.eigenvectors.column(i);
+            let v = DVector::from_fn(dim, |d, _| (0..n).fold(0.0, |acc, r| acc + s[(r, d)] * u[r]));
             let norm = v.norm();
             if norm == 0.0 {
                 break;
@@ -101,6 +106,42 @@ fn principal_directions(s: &DMatrix<f64>, m: usize) -> (Vec<f64>, DMatrix<f64>) 
         }
     }
     (values, vectors)
+}
+
+/// `a · b` (or `aᵀ · b` with `transpose_a`) by plain loops in a fixed order: BLAS-style
+/// kernels pick fused multiply-adds at run time, and the encoder's output must not
+/// depend on the machine.
+fn product(a: &DMatrix<f64>, b: &DMatrix<f64>, transpose_a: bool) -> DMatrix<f64> {
+    let (rows, inner) = if transpose_a { (a.ncols(), a.nrows()) } else { (a.nrows(), a.ncols()) };
+    let cols = b.ncols();
+    let mut out = DMatrix::zeros(rows, cols);
+    for j in 0..cols {
+        let bj = b.column(j);
+        for k in 0..inner {
+            let x = bj[k];
+            if transpose_a {
+                let ak = a.row(k);
+                for i in 0..rows {
+                    out[(i, j)] += ak[i] * x;
+                }
+            } else {
+                let ak = a.column(k);
+                for i in 0..rows {
+                    out[(i, j)] += ak[i] * x;
+                }
+            }
+        }
+    }
+    out
+}
+
+/// SᵀS (`columns`) or SSᵀ, symmetric, by plain loops (see [`product`]).
+fn gram(s: &DMatrix<f64>, columns: bool) -> DMatrix<f64> {
+    if columns {
+        product(s, s, true)
+    } else {
+        product(&s.transpose(), &s.transpose(), true)
+    }
 }
 
 fn descending(v: &DVector<f64>) -> Vec<usize> {
