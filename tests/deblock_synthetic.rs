@@ -409,10 +409,16 @@ fn degenerate_inputs_behave() {
     assert!(deblock_frames(&topo, &mut [], 0, &p, None).unwrap().is_empty());
     // Non-finite positions do not panic and do not spread into finite clusters.
     let topo = DeblockTopology::new(v, &g.triangles, &halves(6)).unwrap();
+    // Vertex 13 = (1, 2) is in cluster 0 and feeds cluster 1's predictions; cluster 1 is
+    // shifted so that there is something to do.
     let mut bad = g.positions.clone();
-    bad[0] = f32::NAN;
-    deblock_frame(&topo, &mut bad, &p).unwrap();
-    assert!(bad[3..].iter().filter(|x| !x.is_finite()).count() <= 3 * 18);
+    perturb(&mut bad, &halves(6), 1, [0.0, 0.0, 1.0], 0.0, [0.0, 0.0, 0.3 * H]);
+    bad[13 * 3] = f32::NAN;
+    let r = deblock_frame(&topo, &mut bad, &p).unwrap();
+    assert!(!r.moves.is_empty());
+    for (i, x) in bad.iter().enumerate() {
+        assert!(x.is_finite() || i / 3 == 13, "float {i} became {x}");
+    }
 }
 
 #[test]

@@ -176,11 +176,18 @@ fn cluster_forces(
 }
 
 fn mean_border_edge_length(topo: &DeblockTopology, pos: &[P3]) -> f64 {
-    if topo.border_edges.is_empty() {
-        return 0.0;
+    // Non-finite positions are skipped so that one bad vertex does not disable the frame.
+    let (s, n) = topo
+        .border_edges
+        .iter()
+        .map(|&[a, b]| dist(pos[a as usize], pos[b as usize]))
+        .filter(|l| l.is_finite())
+        .fold((0.0, 0usize), |(s, n), l| (s + l, n + 1));
+    if n == 0 {
+        0.0
+    } else {
+        s / n as f64
     }
-    let s: f64 = topo.border_edges.iter().map(|&[a, b]| dist(pos[a as usize], pos[b as usize])).sum();
-    s / topo.border_edges.len() as f64
 }
 
 /// The deblocking of one frame on f64 positions. Returns the report and each cluster's net
@@ -216,7 +223,7 @@ fn run_frame(topo: &DeblockTopology, pos: &mut [P3], params: &DeblockParams) -> 
             report.stop = StopReason::NoCandidate;
             break;
         };
-        if !(l_avg > floor) {
+        if l_avg <= floor {
             report.stop = StopReason::Negligible;
             break;
         }
@@ -445,7 +452,7 @@ pub fn choose_cluster_flags(
                     on[k] = true;
                 }
             }
-            if !(current < score(f, frame)) {
+            if current.partial_cmp(&score(f, frame)) != Some(std::cmp::Ordering::Less) {
                 on.iter_mut().for_each(|b| *b = false);
             }
             Ok(on)

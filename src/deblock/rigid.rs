@@ -100,7 +100,7 @@ pub fn fit_rigid(from: &[[f64; 3]], to: &[[f64; 3]]) -> Option<RigidTransform> {
     let mut order = [0usize, 1, 2];
     order.sort_by(|&i, &j| s[j].total_cmp(&s[i]));
     let (s1, s2) = (s[order[0]], s[order[1]]);
-    if !(s1 > 0.0) || s2 < SINGULAR_TOLERANCE * s1 {
+    if !s1.is_finite() || s1 <= 0.0 || s2 < SINGULAR_TOLERANCE * s1 {
         return None;
     }
     let mut v = v_t.transpose();
