@@ -14,10 +14,8 @@ fn load(path: &str, frames: &[usize]) -> (usize, Vec<f32>, Vec<[u32; 3]>) {
     let base: Vec<[f32; 3]> = reader.read_positions().unwrap().collect();
     let idx: Vec<u32> = reader.read_indices().unwrap().into_u32().collect();
     let triangles = idx.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
-    let targets: Vec<Vec<[f32; 3]>> = reader
-        .read_morph_targets()
-        .map(|(p, _, _)| p.map(|it| it.collect()).unwrap_or_default())
-        .collect();
+    let targets: Vec<Vec<[f32; 3]>> =
+        reader.read_morph_targets().map(|(p, _, _)| p.map(|it| it.collect()).unwrap_or_default()).collect();
     let mut out = Vec::new();
     for &f in frames {
         for (v, b) in base.iter().enumerate() {
@@ -74,7 +72,12 @@ fn aligned_gap(edges: &[[u32; 2]], frame: &[f32], original: &[f32]) -> f64 {
     let pts = |x: &[f32]| x.chunks_exact(3).map(|c| [c[0] as f64, c[1] as f64, c[2] as f64]).collect::<Vec<_>>();
     let t = fit_rigid(&pts(frame), &pts(original)).expect("alignment");
     let a: Vec<f32> = pts(frame).into_iter().flat_map(|q| t.apply(q).map(|x| x as f32)).collect();
-    edges.iter().map(|&[i, j]| ((p(&a, i as usize) - p(&a, j as usize)) - (p(original, i as usize) - p(original, j as usize))).norm()).sum::<f64>()
+    edges
+        .iter()
+        .map(|&[i, j]| {
+            ((p(&a, i as usize) - p(&a, j as usize)) - (p(original, i as usize) - p(original, j as usize))).norm()
+        })
+        .sum::<f64>()
         / edges.len() as f64
 }
 
@@ -92,7 +95,8 @@ fn horse_gallop_perturbed_clusters() {
     let labels = spatial_clusters(&original[..stride], v, 8);
     let topo = DeblockTopology::new(v, &tris, &labels).unwrap();
     let all = edges(&tris);
-    let crossing: Vec<[u32; 2]> = all.iter().copied().filter(|&[a, b]| labels[a as usize] != labels[b as usize]).collect();
+    let crossing: Vec<[u32; 2]> =
+        all.iter().copied().filter(|&[a, b]| labels[a as usize] != labels[b as usize]).collect();
     let mean_edge = all.iter().map(|&[a, b]| (p(&original, a as usize) - p(&original, b as usize)).norm()).sum::<f64>()
         / all.len() as f64;
 
@@ -108,7 +112,8 @@ fn horse_gallop_perturbed_clusters() {
         for k in 0..8u32 {
             let m: Vec<usize> = (0..v).filter(|&i| labels[i] == k).collect();
             let c = m.iter().map(|&i| p(frame, i)).sum::<Vector3<f64>>() / m.len().max(1) as f64;
-            let r = Rotation3::from_axis_angle(&Unit::new_normalize(Vector3::new(rnd(), rnd(), rnd())), rnd().to_radians());
+            let r =
+                Rotation3::from_axis_angle(&Unit::new_normalize(Vector3::new(rnd(), rnd(), rnd())), rnd().to_radians());
             let t = Vector3::new(rnd(), rnd(), rnd()) * 0.4 * mean_edge;
             for &i in &m {
                 let x = r * (p(frame, i) - c) + c + t;
@@ -158,8 +163,6 @@ fn horse_gallop_perturbed_clusters() {
     deblock_frames(&topo, &mut signalled, v, &params, Some(&flags)).unwrap();
     let mean_score = |x: &[f32]| (0..fc).map(|f| score(f, &x[f * stride..(f + 1) * stride])).sum::<f64>() / fc as f64;
     let (s_dec, s_deb, s_sig) = (mean_score(&decoded), mean_score(&out), mean_score(&signalled));
-    println!(
-        "edge-length score: decoded {s_dec:.5}, deblocked {s_deb:.5}, signalled {s_sig:.5}; flags {flags:?}"
-    );
+    println!("edge-length score: decoded {s_dec:.5}, deblocked {s_deb:.5}, signalled {s_sig:.5}; flags {flags:?}");
     assert!(s_sig <= s_dec && s_sig <= s_deb);
 }

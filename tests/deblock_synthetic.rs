@@ -2,8 +2,8 @@
 
 use coddyac::deblock::{
     choose_cluster_flags, choose_frame_flags, deblock_frame, deblock_frames, deblock_frames_cluster_flags,
-    deblock_frames_smoothed, fit_rigid, mean_border_force, wobble, DeblockError, DeblockParams, DeblockTopology, StopReason,
-    StopRule,
+    deblock_frames_smoothed, fit_rigid, mean_border_force, wobble, DeblockError, DeblockParams, DeblockTopology,
+    StopReason, StopRule,
 };
 use nalgebra::{Rotation3, Unit, Vector3};
 
@@ -319,7 +319,8 @@ fn cluster_flags_never_lose_to_either_extreme() {
     deblock_frames(&topo, &mut full, v, &params, None).unwrap();
     for f in 0..6 {
         let r = f * stride..(f + 1) * stride;
-        let (s_out, s_dec, s_full) = (score(f, &out[r.clone()]), score(f, &decoded[r.clone()]), score(f, &full[r.clone()]));
+        let (s_out, s_dec, s_full) =
+            (score(f, &out[r.clone()]), score(f, &decoded[r.clone()]), score(f, &full[r.clone()]));
         assert!(s_out <= s_dec && s_out <= s_full + 1e-7, "frame {f}: {s_out} vs {s_dec}, {s_full}");
         if !flags[f * 4..(f + 1) * 4].iter().any(|&b| b) {
             assert_eq!(&out[r.clone()], &decoded[r]);

@@ -7,6 +7,11 @@
 //! predictions (Arun et al. 1987, eq. 6; a translation by the mean force, eq. 5, where no
 //! rotation can be fitted), repeat until the stop rule says so.
 //!
+//! The paper first describes the estimate as "an arithmetic average of the lengths of the
+//! edges of the incident border triangles" and later defines it as l_avg, the mean force
+//! length (eq. 7); we use eq. 7, which is also what the pseudocode selects on.
+//! Ties between clusters go to the lower cluster index.
+//!
 //! Everything that depends on triangles and labels only is precomputed in
 //! [`DeblockTopology`]. Frames run in parallel (rayon); each frame's work is sequential and
 //! in a fixed order, so results do not depend on the number of threads.
@@ -142,12 +147,7 @@ fn dist(a: P3, b: P3) -> f64 {
 /// Forces on the boundary vertices of cluster `k` (eq. 4): for each boundary vertex d, the
 /// mean over its wedges of (a + b − c) − d. Returns l_avg (eq. 7); fills `d_out`/`p_out`
 /// with D and P = D + f when given.
-fn cluster_forces(
-    topo: &DeblockTopology,
-    k: usize,
-    pos: &[P3],
-    mut out: Option<(&mut Vec<P3>, &mut Vec<P3>)>,
-) -> f64 {
+fn cluster_forces(topo: &DeblockTopology, k: usize, pos: &[P3], mut out: Option<(&mut Vec<P3>, &mut Vec<P3>)>) -> f64 {
     let ct = &topo.clusters[k];
     if let Some((d_out, p_out)) = out.as_mut() {
         d_out.clear();
@@ -300,7 +300,11 @@ fn check_flags(flags: Option<&[bool]>, expected: usize) -> Result<(), DeblockErr
 }
 
 /// Deblocks one frame (V × 3 floats) in place.
-pub fn deblock_frame(topo: &DeblockTopology, frame: &mut [f32], params: &DeblockParams) -> Result<FrameReport, DeblockError> {
+pub fn deblock_frame(
+    topo: &DeblockTopology,
+    frame: &mut [f32],
+    params: &DeblockParams,
+) -> Result<FrameReport, DeblockError> {
     check_frame(topo, frame)?;
     let mut pos = read_frame(frame);
     let (report, _) = run_frame(topo, &mut pos, params);
