@@ -2,8 +2,8 @@
 
 use coddyac::deblock::{
     choose_cluster_flags, choose_frame_flags, deblock_frame, deblock_frames, deblock_frames_cluster_flags,
-    deblock_frames_smoothed, fit_rigid, mean_border_force, wobble, DeblockError, DeblockParams, DeblockTopology, StopReason,
-    StopRule,
+    deblock_frames_smoothed, fit_rigid, mean_border_force, wobble, DeblockError, DeblockParams, DeblockTopology,
+    StopReason, StopRule,
 };
 use nalgebra::{Rotation3, Unit, Vector3};
 
@@ -319,7 +319,8 @@ fn cluster_flags_never_lose_to_either_extreme() {
     deblock_frames(&topo, &mut full, v, &params, None).unwrap();
     for f in 0..6 {
         let r = f * stride..(f + 1) * stride;
-        let (s_out, s_dec, s_full) = (score(f, &out[r.clone()]), score(f, &decoded[r.clone()]), score(f, &full[r.clone()]));
+        let (s_out, s_dec, s_full) =
+            (score(f, &out[r.clone()]), score(f, &decoded[r.clone()]), score(f, &full[r.clone()]));
         assert!(s_out <= s_dec && s_out <= s_full + 1e-7, "frame {f}: {s_out} vs {s_dec}, {s_full}");
         if !flags[f * 4..(f + 1) * 4].iter().any(|&b| b) {
             assert_eq!(&out[r.clone()], &decoded[r]);
@@ -409,10 +410,16 @@ fn degenerate_inputs_behave() {
     assert!(deblock_frames(&topo, &mut [], 0, &p, None).unwrap().is_empty());
     // Non-finite positions do not panic and do not spread into finite clusters.
     let topo = DeblockTopology::new(v, &g.triangles, &halves(6)).unwrap();
+    // Vertex 13 = (1, 2) is in cluster 0 and feeds cluster 1's predictions; cluster 1 is
+    // shifted so that there is something to do.
     let mut bad = g.positions.clone();
-    bad[0] = f32::NAN;
-    deblock_frame(&topo, &mut bad, &p).unwrap();
-    assert!(bad[3..].iter().filter(|x| !x.is_finite()).count() <= 3 * 18);
+    perturb(&mut bad, &halves(6), 1, [0.0, 0.0, 1.0], 0.0, [0.0, 0.0, 0.3 * H]);
+    bad[13 * 3] = f32::NAN;
+    let r = deblock_frame(&topo, &mut bad, &p).unwrap();
+    assert!(!r.moves.is_empty());
+    for (i, x) in bad.iter().enumerate() {
+        assert!(x.is_finite() || i / 3 == 13, "float {i} became {x}");
+    }
 }
 
 #[test]
