@@ -98,19 +98,43 @@ pub fn deblock_decoded(d: &mut Decoded, mode: DeblockMode, paper: &DeblockParams
     Ok(())
 }
 
+/// How much a deblocked frame's squared error against the original may grow and still be
+/// flagged. STED barely sees a rigid drift of a whole cluster (`docs/metrics.md` of the
+/// project brief), so a move that narrows a crack but shifts a cluster far would pass a
+/// STED-only test; this guard keeps KG from growing with the flags.
+pub const MAX_ERROR_GROWTH: f64 = 0.10;
+
+fn squared_error(original: &[f32], frame: &[f32]) -> f64 {
+    original.iter().zip(frame).map(|(&o, &x)| (o as f64 - x as f64).powi(2)).sum()
+}
+
 /// Encoder side: flags the frames of `d` (the encoder's own decoded stream) whose spatial
-/// STED against `original` falls when deblocked.
+/// STED against `original` falls when deblocked, while their squared error grows by at
+/// most [`MAX_ERROR_GROWTH`].
 pub fn choose_flags(original: &Animation, d: &Decoded, params: &DeblockParams, ctx: &StedContext) -> Result<Vec<bool>, DeblockError> {
+    use rayon::prelude::*;
     let w = welded(d);
     let vw = w.representative.len();
     let topo = DeblockTopology::new(vw, &d.welded_triangles, &w.labels)?;
     let frames = welded_frames(&d.animation, &w);
     let v = original.vertex_count;
-    deblock::choose_frame_flags(&topo, &frames, vw, original.frame_count, params, |f, candidate| {
-        let mut full = vec![0f32; v * 3];
-        unweld_frame(candidate, &d.welded_of, &mut full);
-        ctx.spatial_frame_sum(f, &full)
-    })
+    frames
+        .par_chunks(3 * vw)
+        .enumerate()
+        .map(|(f, frame)| {
+            let mut candidate = frame.to_vec();
+            let report = deblock::deblock_frame(&topo, &mut candidate, params)?;
+            if report.moves.is_empty() {
+                return Ok(false);
+            }
+            let (mut before, mut after) = (vec![0f32; v * 3], vec![0f32; v * 3]);
+            unweld_frame(frame, &d.welded_of, &mut before);
+            unweld_frame(&candidate, &d.welded_of, &mut after);
+            let o = original.frame(f);
+            let kept = squared_error(o, &after) <= (1.0 + MAX_ERROR_GROWTH) * squared_error(o, &before);
+            Ok(kept && ctx.spatial_frame_sum(f, &after) < ctx.spatial_frame_sum(f, &before))
+        })
+        .collect()
 }
 
 const RULE_PROSE: u8 = 0;
