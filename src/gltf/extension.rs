@@ -56,7 +56,9 @@ fn index(v: &Value, pointer: &str) -> Option<usize> {
 /// (matched by mesh, primitive and frame times; clips with equal times in item order).
 pub fn locate(doc: &Document, items: &[(AnimationRef, Animation)]) -> Result<Vec<FrameSlots>, GltfError> {
     let nodes = doc.list("nodes");
-    let mut used: Vec<(usize, usize, usize)> = Vec::new(); // (mesh, animation, sampler) taken
+    // (mesh, primitive, animation, sampler) taken: the primitives of a mesh share its weights
+    // samplers, so each primitive may claim each sampler once.
+    let mut used: Vec<(usize, usize, usize, usize)> = Vec::new();
     let mut out = Vec::with_capacity(items.len());
     for (r, a) in items {
         let path = format!("meshes[{}].primitives[{}]", r.mesh, r.primitive);
@@ -74,7 +76,7 @@ pub fn locate(doc: &Document, items: &[(AnimationRef, Animation)]) -> Result<Vec
                 let (Some(node), Some(s)) = (index(ch, "/target/node"), index(ch, "/sampler")) else { continue };
                 if ch.pointer("/target/path").and_then(Value::as_str) != Some("weights")
                     || !instancing.contains(&node)
-                    || used.contains(&(r.mesh, ai, s))
+                    || used.contains(&(r.mesh, r.primitive, ai, s))
                 {
                     continue;
                 }
@@ -90,7 +92,7 @@ pub fn locate(doc: &Document, items: &[(AnimationRef, Animation)]) -> Result<Vec
         }
         let (animation, sampler, output) =
             found.ok_or_else(|| doc.err(&path, "no weights sampler plays these frames (not a per-frame document?)"))?;
-        used.push((r.mesh, animation, sampler));
+        used.push((r.mesh, r.primitive, animation, sampler));
         // Which target each key shows, from the one-hot weights.
         let w = read_accessor_f32(doc, output)?.values;
         if w.len() != a.frame_count * target_count {
