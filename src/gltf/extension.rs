@@ -203,12 +203,20 @@ pub fn attach(doc: &mut Document, attachments: &[Attachment]) -> Result<(), Gltf
         }
         set_min_max(doc, position, &base_positions);
         strip_data(doc, position);
-        if let Some(ind) = index(&prim, "/indices") {
+        let indices = index(&prim, "/indices");
+        if let Some(ind) = indices {
             strip_data(doc, ind);
         }
         let prim = doc.json["meshes"][m]["primitives"][p].as_object_mut().expect("primitive is an object");
+        // The indices accessor has no data until decoding; loaders such as tinygltf refuse a
+        // primitive whose `indices` accessor has no bufferView, so the reference moves into the
+        // extension and comes back on decoding.
+        prim.remove("indices");
         let ext = prim.entry("extensions").or_insert_with(|| json!({}));
-        ext[EXTENSION] = json!({ "streams": streams });
+        ext[EXTENSION] = match indices {
+            Some(ind) => json!({ "streams": streams, "indices": ind }),
+            None => json!({ "streams": streams }),
+        };
     }
     add_extension_name(doc, "extensionsUsed");
     add_extension_name(doc, "extensionsRequired");
@@ -340,7 +348,17 @@ pub fn fill(doc: &mut Document, decoded: &[(StreamRef, Animation)]) -> Result<()
             }
             fill_floats(doc, output, &weights, None, false, &format!("animations[{}].samplers[{}].output", sl.animation, sl.sampler))?;
         }
-        if let Some(ind) = index(&prim, "/indices") {
+        // Where the indices are: in the extension (see `attach`), or still on the primitive.
+        let ext_indices = match prim.pointer(&format!("/extensions/{EXTENSION}/indices")) {
+            None => None,
+            Some(v) => Some(
+                v.as_u64()
+                    .map(|x| x as usize)
+                    .filter(|&i| i < doc.list("accessors").len())
+                    .ok_or_else(|| doc.err(format!("{path}.extensions.{EXTENSION}.indices"), format!("not an accessor index: {v}")))?,
+            ),
+        };
+        if let Some(ind) = ext_indices.or_else(|| index(&prim, "/indices")) {
             let a = &list[0].1;
             let acc = doc.list("accessors")[ind].clone();
             let n = acc.get("count").and_then(Value::as_u64).unwrap_or(0) as usize;
@@ -360,6 +378,9 @@ pub fn fill(doc: &mut Document, decoded: &[(StreamRef, Animation)]) -> Result<()
             am.remove("byteOffset");
         }
         let prim = doc.json["meshes"][m]["primitives"][p].as_object_mut().expect("primitive is an object");
+        if let Some(ind) = ext_indices {
+            prim.insert("indices".into(), json!(ind));
+        }
         if let Some(ext) = prim.get_mut("extensions").and_then(Value::as_object_mut) {
             ext.remove(EXTENSION);
             if ext.is_empty() {

@@ -498,6 +498,10 @@ fn visit_accessor_refs(json: &mut Value, f: &mut dyn FnMut(&mut Value)) {
                     if let Some(i) = p.get_mut("indices") {
                         f(i);
                     }
+                    // Our extension holds the indices accessor of a compressed primitive.
+                    if let Some(i) = p.pointer_mut(&format!("/extensions/{}/indices", extension::EXTENSION)) {
+                        f(i);
+                    }
                     if let Some(ts) = p.get_mut("targets").and_then(Value::as_array_mut) {
                         for t in ts {
                             visit_map(Some(t), f);
