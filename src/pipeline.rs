@@ -217,21 +217,39 @@ pub fn encode(loaded: &Loaded, params: &Params, file: &str) -> Result<(Document,
     let mut doc = to_per_frame(loaded)?;
     let slots = extension::locate(&doc, &loaded.items)?;
     let cerr = |source| Error::Codec { file: file.to_string(), source };
-    let mut reports = Vec::new();
-    let mut decoded_frames = Vec::new();
-    let mut streams = Vec::new();
-    for (r, a) in &loaded.items {
+    let merr = |source| Error::Metrics { file: file.to_string(), source };
+    struct Coded {
+        encoded: codec::Encoded,
+        plain: Animation,
+        deblocked: Animation,
+        encode_seconds: f64,
+        decode_seconds: f64,
+    }
+    let mut coded = Vec::with_capacity(loaded.items.len());
+    for (_, a) in &loaded.items {
         let t = Instant::now();
         let e = codec::encode_with_report(a, params).map_err(cerr)?;
         let encode_seconds = t.elapsed().as_secs_f64();
         let t = Instant::now();
         let mut d = codec::decode(&e.bytes).map_err(cerr)?;
         let decode_seconds = t.elapsed().as_secs_f64();
-        let ctx = StedContext::new(a, &StedParams::default()).map_err(|source| Error::Metrics { file: file.to_string(), source })?;
-        let plain = measure(a, &d.animation, &ctx, file)?;
-        let as_decoded = d.animation.clone();
+        let plain = d.animation.clone();
         deblock_decoded(&mut d, DeblockMode::Paper, &DeblockParams::default(), file)?;
-        let deblocked = measure(a, &d.animation, &ctx, file)?;
+        coded.push(Coded { encoded: e, plain, deblocked: d.animation, encode_seconds, decode_seconds });
+    }
+    // The figures are those of the decoded file: frames as its accessors hold them, against the
+    // POSITION that the primitive's filling stream gives (as `extension::attach` picks it).
+    let filler = |i: usize| {
+        let same = |j: &usize| slots[*j].mesh == slots[i].mesh && slots[*j].primitive == slots[i].primitive;
+        (0..slots.len()).filter(same).find(|&j| slots[j].base_frame).or_else(|| (0..slots.len()).find(same)).unwrap_or(i)
+    };
+    let mut reports = Vec::new();
+    for (i, ((r, a), c)) in loaded.items.iter().zip(&coded).enumerate() {
+        let f = filler(i);
+        let ctx = StedContext::new(a, &StedParams::default()).map_err(merr)?;
+        let plain = measure(a, &extension::as_stored(&c.plain, &slots[i], coded[f].plain.frame(0)), &ctx, file)?;
+        let deblocked = measure(a, &extension::as_stored(&c.deblocked, &slots[i], coded[f].deblocked.frame(0)), &ctx, file)?;
+        let e = &c.encoded;
         reports.push(ItemReport {
             mesh: r.mesh,
             primitive: r.primitive,
@@ -247,12 +265,12 @@ pub fn encode(loaded: &Loaded, params: &Params, file: &str) -> Result<(Document,
             stream_bpfv: metrics::bpfv(e.bytes.len(), a.vertex_count, a.frame_count),
             plain,
             deblocked,
-            encode_seconds,
-            decode_seconds,
+            encode_seconds: c.encode_seconds,
+            decode_seconds: c.decode_seconds,
         });
-        decoded_frames.push(as_decoded);
-        streams.push(e.bytes);
     }
+    let decoded_frames: Vec<Animation> = coded.iter().map(|c| c.plain.clone()).collect();
+    let streams: Vec<Vec<u8>> = coded.into_iter().map(|c| c.encoded.bytes).collect();
     let attachments: Vec<extension::Attachment> = slots
         .into_iter()
         .zip(streams)

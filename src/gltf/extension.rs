@@ -135,6 +135,30 @@ fn set_min_max(doc: &mut Document, accessor: usize, values: &[f32]) {
     a.insert("max".into(), json!(hi));
 }
 
+/// Target deltas such that `base + delta` in f32 gives the decoded frame bit for bit wherever
+/// some f32 delta does (plain `x - b` can round off by an ulp, so the saved file would not hold
+/// the frames the encoder measured); elsewhere the nearest delta.
+fn deltas(frame: &[f32], base: &[f32]) -> Vec<f32> {
+    frame.iter().zip(base).map(|(&x, &b)| super::write::exact_delta(b, x).unwrap_or(x - b)).collect()
+}
+
+/// The frames a decoded file holds for `frames` decoded into `slots`, when the primitive's
+/// POSITION is `base`: a frame stored as a target reads back as `base + delta` in f32, which is
+/// the frame itself except where no f32 delta reaches it (a coordinate near zero against a
+/// large base: off by under an ulp of the base); the base frame reads back as `base`. What the
+/// encoder measures, so that its figures are those of the decoded file.
+pub fn as_stored(frames: &Animation, slots: &FrameSlots, base: &[f32]) -> Animation {
+    let mut out = frames.clone();
+    for k in 0..out.frame_count.min(slots.frame_count) {
+        let stored = match slots.target_of(k) {
+            None => base.to_vec(),
+            Some(_) => deltas(frames.frame(k), base).iter().zip(base).map(|(d, b)| b + d).collect(),
+        };
+        out.frame_mut(k).copy_from_slice(&stored);
+    }
+    out
+}
+
 fn strip_data(doc: &mut Document, accessor: usize) {
     let a = accessor_mut(doc, accessor);
     a.remove("bufferView");
@@ -180,7 +204,7 @@ pub fn attach(doc: &mut Document, attachments: &[Attachment]) -> Result<(), Gltf
                     None => {}
                     Some(t) => {
                         let acc = *targets.get(t).ok_or_else(|| doc.err(&path, format!("target {t} out of range")))?;
-                        let delta: Vec<f32> = frame.iter().zip(&base_positions).map(|(x, b)| x - b).collect();
+                        let delta = deltas(frame, &base_positions);
                         set_min_max(doc, acc, &delta);
                         strip_data(doc, acc);
                     }
@@ -334,7 +358,7 @@ pub fn fill(doc: &mut Document, decoded: &[(StreamRef, Animation)]) -> Result<()
             for k in 0..sl.frame_count {
                 let Some(t) = sl.target_of(k) else { continue };
                 let acc = *targets.get(t).ok_or_else(|| doc.err(&path, format!("firstTarget: target {t} out of range ({} targets)", targets.len())))?;
-                let delta: Vec<f32> = a.frame(k).iter().zip(&base_positions).map(|(x, b)| x - b).collect();
+                let delta = deltas(a.frame(k), &base_positions);
                 fill_floats(doc, acc, &delta, Some(ARRAY_BUFFER), true, &format!("{path}.targets[{t}]"))?;
                 weights[k * targets.len() + t] = 1.0;
             }
