@@ -59,6 +59,10 @@ pub fn load(path: &Path, opts: &ReadOptions) -> Result<Loaded, Error> {
         return Ok(Loaded { doc, items: vec![(r, anim)], input_bytes });
     }
     let doc = Document::load(path)?;
+    // A compressed file's positions are not stored (they read as zeros): decode it first.
+    if doc.list("extensionsUsed").iter().any(|e| e.as_str() == Some(extension::EXTENSION)) {
+        return Err(Error::Input(format!("{}: already compressed ({}); decode it first", path.display(), extension::EXTENSION)));
+    }
     let input_bytes = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
     let refs = gltf::find_animations(&doc, opts)?;
     if refs.is_empty() {
