@@ -1,0 +1,174 @@
+//! The `coddyac` command: every subcommand on a generated sample, outputs judged by the Khronos
+//! validator, JSON outputs parsed, and the exit codes of the failure cases.
+
+mod support;
+
+use serde_json::Value;
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn coddyac(dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_coddyac")).current_dir(dir).args(args).output().expect("cannot run coddyac")
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+/// Runs and asserts the exit code; returns stdout.
+fn ok(dir: &Path, args: &[&str]) -> String {
+    let o = coddyac(dir, args);
+    assert_eq!(o.status.code(), Some(0), "coddyac {args:?} failed:\nstdout: {}\nstderr: {}", text(&o.stdout), text(&o.stderr));
+    text(&o.stdout)
+}
+
+fn fails(dir: &Path, args: &[&str], code: i32) -> String {
+    let o = coddyac(dir, args);
+    assert_eq!(o.status.code(), Some(code), "coddyac {args:?}: wanted exit {code}\nstdout: {}\nstderr: {}", text(&o.stdout), text(&o.stderr));
+    text(&o.stderr)
+}
+
+fn files_in(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    v.sort();
+    v
+}
+
+fn assert_valid(dir: &Path, names: &[&str]) {
+    let paths: Vec<_> = names.iter().map(|n| dir.join(n)).collect();
+    for (p, r) in paths.iter().zip(support::validator_many(&paths)) {
+        assert!(r.fatal.is_none(), "{}: {:?}", p.display(), r.fatal);
+        assert_eq!(r.errors, 0, "{}: validator errors:\n{}", p.display(), r.error_summary());
+    }
+}
+
+#[test]
+fn inspect_samba() {
+    let Some(samba) = support::shared_file("samba/samba.glb") else { return };
+    let dir = support::tempdir();
+    let s = samba.to_str().unwrap();
+    let out = ok(dir.path(), &["inspect", s]);
+    assert!(out.contains("9971 vertices") && out.contains("19938 triangles") && out.contains("175 frames"), "{out}");
+    let j: Value = serde_json::from_str(&ok(dir.path(), &["inspect", s, "--json"])).expect("inspect --json is JSON");
+    let anims = j["animations"].as_array().unwrap();
+    assert_eq!(anims.len(), 1);
+    assert_eq!((anims[0]["vertices"].as_u64(), anims[0]["triangles"].as_u64(), anims[0]["frames"].as_u64()), (Some(9971), Some(19938), Some(175)));
+}
+
+#[test]
+fn every_command_on_a_sample() {
+    let dir = support::tempdir();
+    let d = dir.path();
+    let out = ok(d, &["sample", "waving_cloth", "-o", "x.glb"]);
+    assert!(out.starts_with("waving_cloth:") && out.contains("vertices"), "{out}");
+
+    let out = ok(d, &["encode", "x.glb", "-o", "y.glb", "--report", "rep.json"]);
+    for line in ["x.glb -> y.glb", "clusters", "stream ", "bpfv", "KG ", "STED ", "deblocked:", "encoded 1 of 1 file(s)"] {
+        assert!(out.contains(line), "encode summary lacks {line:?}:\n{out}");
+    }
+    let rep: Value = serde_json::from_str(&std::fs::read_to_string(d.join("rep.json")).unwrap()).expect("--report is JSON");
+    let item = &rep["files"][0]["items"][0];
+    assert!(item["stream_bytes"].as_u64().unwrap() > 0 && item["plain"]["kg"].as_f64().unwrap() > 0.0, "{rep}");
+    let j: Value = serde_json::from_str(&ok(d, &["encode", "x.glb", "-o", "y2.glb", "--json", "--quality", "low"])).expect("encode --json is JSON");
+    assert!(j["files"][0]["items"][0]["stream_bytes"].as_u64().unwrap() > 0);
+
+    let out = ok(d, &["decode", "y.glb", "-o", "z.glb"]);
+    assert!(out.contains("1 stream(s) decoded") && out.contains("Paper"), "{out}");
+    let out = ok(d, &["decode", "y.glb", "-o", "z_off.glb", "--deblock", "off"]);
+    assert!(out.contains("Off"), "{out}");
+
+    let j: Value = serde_json::from_str(&ok(d, &["metrics", "x.glb", "z.glb", "--json"])).expect("metrics --json is JSON");
+    let m = &j[0]["metrics"];
+    for k in ["kg", "sted", "sted_spatial", "sted_temporal", "max_error", "rms_error"] {
+        assert!(m[k].as_f64().is_some_and(|x| x.is_finite() && x >= 0.0), "metrics.{k}: {j}");
+    }
+    // The decoded file's KG is the one the encode report gives for deblocked frames.
+    let stated = item["deblocked"]["kg"].as_f64().unwrap();
+    let measured = m["kg"].as_f64().unwrap();
+    assert!((stated - measured).abs() <= 1e-9 * stated, "metrics KG {measured} vs encode report {stated}");
+    let out = ok(d, &["metrics", "x.glb", "z.glb"]);
+    assert!(out.contains("KG ") && out.contains("STED "), "{out}");
+
+    let out = ok(d, &["roundtrip", "x.glb", "-o", "r.glb", "--report", "rt.json"]);
+    assert!(out.contains("x.glb -> r.glb") && out.contains("KG "), "{out}");
+    let rt: Value = serde_json::from_str(&std::fs::read_to_string(d.join("rt.json")).unwrap()).expect("roundtrip report is JSON");
+    assert!(rt["compressed_bytes"].as_u64().unwrap() > 0);
+
+    let out = ok(d, &["convert", "x.glb", "-o", "c.gltf"]);
+    assert!(out.contains("x.glb -> c.gltf") && out.contains("1 animation(s)"), "{out}");
+
+    assert_valid(d, &["x.glb", "y.glb", "y2.glb", "z.glb", "z_off.glb", "r.glb", "c.gltf"]);
+    assert!(files_in(d).iter().all(|f| !f.ends_with(".tmp")), "temp files left: {:?}", files_in(d));
+}
+
+#[test]
+fn exit_codes() {
+    let dir = support::tempdir();
+    let d = dir.path();
+    ok(d, &["sample", "twisting_bar", "-o", "x.glb"]);
+    let original = std::fs::read(d.join("x.glb")).unwrap();
+
+    // Usage errors: 2.
+    fails(d, &["encode", "x.glb", "-o", "y.glb", "--no-such-flag"], 2);
+    fails(d, &["frobnicate"], 2);
+    fails(d, &["encode", "x.glb"], 2);
+
+    // A missing input: 1, named on stderr.
+    let e = fails(d, &["encode", "missing-input.glb", "-o", "y.glb"], 1);
+    assert!(e.contains("missing-input.glb"), "{e}");
+    let e = fails(d, &["inspect", "missing-input.glb"], 1);
+    assert!(e.contains("missing-input.glb"), "{e}");
+
+    // Decoding a file without streams: 1.
+    let e = fails(d, &["decode", "x.glb", "-o", "z.glb"], 1);
+    assert!(e.contains("x.glb") && e.contains("streams"), "{e}");
+    assert!(!d.join("z.glb").exists());
+
+    // -o equal to the input: 1, the input unchanged.
+    for cmd in ["encode", "convert", "roundtrip"] {
+        let e = fails(d, &[cmd, "x.glb", "-o", "x.glb"], 1);
+        assert!(e.contains("x.glb"), "{cmd}: {e}");
+        fails(d, &[cmd, "x.glb", "-o", "./x.glb"], 1);
+        assert!(std::fs::read(d.join("x.glb")).unwrap() == original, "{cmd} changed its input");
+    }
+    ok(d, &["encode", "x.glb", "-o", "y.glb"]);
+    let compressed = std::fs::read(d.join("y.glb")).unwrap();
+    fails(d, &["decode", "y.glb", "-o", "y.glb"], 1);
+    assert!(std::fs::read(d.join("y.glb")).unwrap() == compressed, "decode changed its input");
+
+    // A failed encode leaves neither an output nor a temp file.
+    std::fs::write(d.join("bad.glb"), b"glTF this is not").unwrap();
+    let before = files_in(d);
+    let e = fails(d, &["encode", "bad.glb", "-o", "bad-out.glb"], 1);
+    assert!(e.contains("bad.glb"), "{e}");
+    fails(d, &["encode", "x.glb", "-o", "out.txt"], 1);
+    fails(d, &["encode", "x.glb", "-o", "no-such-dir/deeper/out.glb"], 1);
+    // Encoding a compressed file again is refused (its positions are not stored).
+    let e = fails(d, &["encode", "y.glb", "-o", "again.glb"], 1);
+    assert!(e.contains("y.glb") && e.contains("already compressed"), "{e}");
+    assert_eq!(files_in(d), before, "a failed encode left files behind");
+}
+
+#[test]
+fn many_inputs() {
+    let dir = support::tempdir();
+    let d = dir.path();
+    ok(d, &["sample", "waving_cloth", "-o", "a.glb"]);
+    ok(d, &["sample", "bending_tube", "-o", "b.glb"]);
+    let out = ok(d, &["encode", "a.glb", "b.glb", "-o", "outdir/"]);
+    assert!(out.contains("encoded 2 of 2 file(s)"), "{out}");
+    assert_eq!(files_in(&d.join("outdir")), vec!["a.glb", "b.glb"]);
+    assert_valid(&d.join("outdir"), &["a.glb", "b.glb"]);
+    // Each output is the single-file encode of its input.
+    ok(d, &["encode", "b.glb", "-o", "b-alone.glb"]);
+    assert!(std::fs::read(d.join("outdir/b.glb")).unwrap() == std::fs::read(d.join("b-alone.glb")).unwrap(), "parallel encode differs");
+
+    // One failing input: exit 1, the other still written.
+    std::fs::write(d.join("broken.glb"), b"{ not json").unwrap();
+    let o = coddyac(d, &["encode", "a.glb", "broken.glb", "-o", "out2"]);
+    assert_eq!(o.status.code(), Some(1), "stderr: {}", text(&o.stderr));
+    assert!(text(&o.stderr).contains("broken.glb"), "{}", text(&o.stderr));
+    assert!(text(&o.stdout).contains("encoded 1 of 2 file(s)"), "{}", text(&o.stdout));
+    assert_eq!(files_in(&d.join("out2")), vec!["a.glb"]);
+    assert_valid(&d.join("out2"), &["a.glb"]);
+}
