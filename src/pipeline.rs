@@ -59,6 +59,10 @@ pub fn load(path: &Path, opts: &ReadOptions) -> Result<Loaded, Error> {
         return Ok(Loaded { doc, items: vec![(r, anim)], input_bytes });
     }
     let doc = Document::load(path)?;
+    // A compressed file's positions are not stored (they read as zeros): decode it first.
+    if doc.list("extensionsUsed").iter().any(|e| e.as_str() == Some(extension::EXTENSION)) {
+        return Err(Error::Input(format!("{}: already compressed ({}); decode it first", path.display(), extension::EXTENSION)));
+    }
     let input_bytes = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
     let refs = gltf::find_animations(&doc, opts)?;
     if refs.is_empty() {
@@ -187,29 +191,56 @@ pub fn encode(loaded: &Loaded, params: &Params, file: &str) -> Result<(Document,
     let mut doc = to_per_frame(loaded)?;
     let slots = extension::locate(&doc, &loaded.items)?;
     let cerr = |source| Error::Codec { file: file.to_string(), source };
-    let mut reports = Vec::new();
-    let mut decoded_frames = Vec::new();
-    let mut streams = Vec::new();
-    for (r, a) in &loaded.items {
+    let merr = |source| Error::Metrics { file: file.to_string(), source };
+    /// The decoded frames of one item under each deblocking mode.
+    struct Coded {
+        encoded: codec::Encoded,
+        /// Off, Paper, Smoothed, Signalled (when the stream has flags), and the default.
+        variants: Vec<(Option<DeblockMode>, Animation)>,
+        flagged_frames: Option<usize>,
+        encode_seconds: f64,
+        decode_seconds: f64,
+    }
+    let modes = [Some(DeblockMode::Off), Some(DeblockMode::Paper), Some(DeblockMode::Smoothed), Some(DeblockMode::Signalled), None];
+    let mut coded = Vec::with_capacity(loaded.items.len());
+    for (_, a) in &loaded.items {
         let t = Instant::now();
         let e = codec::encode_with_report(a, params).map_err(cerr)?;
         let encode_seconds = t.elapsed().as_secs_f64();
         let t = Instant::now();
-        let mut d = codec::decode(&e.bytes).map_err(cerr)?;
+        let d = codec::decode(&e.bytes).map_err(cerr)?;
         let decode_seconds = t.elapsed().as_secs_f64();
-        let ctx = StedContext::new(a, &StedParams::default()).map_err(|source| Error::Metrics { file: file.to_string(), source })?;
-        let plain = measure(a, &d.animation, &ctx, file)?;
-        let with = |mode| -> Result<Quality, Error> {
-            let mut x = d.clone();
-            deblock_decoded(&mut x, Some(mode), &DeblockParams::default(), file)?;
-            measure(a, &x.animation, &ctx, file)
-        };
-        let deblocked = with(DeblockMode::Paper)?;
-        let smoothed = with(DeblockMode::Smoothed)?;
-        let signalled = if d.signalling.is_some() { Some(with(DeblockMode::Signalled)?) } else { None };
         let flagged_frames = d.signalling.as_ref().map(|s| s.flags.iter().filter(|&&f| f).count());
-        // The accessors' min/max describe what a decoder gives by default.
-        deblock_decoded(&mut d, None, &DeblockParams::default(), file)?;
+        let mut variants = Vec::new();
+        for mode in modes {
+            if mode == Some(DeblockMode::Signalled) && d.signalling.is_none() {
+                continue;
+            }
+            let mut x = d.clone();
+            deblock_decoded(&mut x, mode, &DeblockParams::default(), file)?;
+            variants.push((mode, x.animation));
+        }
+        coded.push(Coded { encoded: e, variants, flagged_frames, encode_seconds, decode_seconds });
+    }
+    fn frames_of(c: &Coded, mode: Option<DeblockMode>) -> Option<&Animation> {
+        c.variants.iter().find(|v| v.0 == mode).map(|v| &v.1)
+    }
+    // The figures are those of the decoded file: frames as its accessors hold them, against the
+    // POSITION that the primitive's filling stream gives (as `extension::attach` picks it).
+    let filler = |i: usize| {
+        let same = |j: &usize| slots[*j].mesh == slots[i].mesh && slots[*j].primitive == slots[i].primitive;
+        (0..slots.len()).filter(same).find(|&j| slots[j].base_frame).or_else(|| (0..slots.len()).find(same)).unwrap_or(i)
+    };
+    let mut reports = Vec::new();
+    for (i, ((r, a), c)) in loaded.items.iter().zip(&coded).enumerate() {
+        let f = filler(i);
+        let ctx = StedContext::new(a, &StedParams::default()).map_err(merr)?;
+        let quality = |mode: Option<DeblockMode>| -> Result<Option<Quality>, Error> {
+            let (Some(x), Some(base)) = (frames_of(c, mode), frames_of(&coded[f], mode)) else { return Ok(None) };
+            measure(a, &extension::as_stored(x, &slots[i], base.frame(0)), &ctx, file).map(Some)
+        };
+        let missing = || Error::Input(format!("{file}: internal: a deblocking variant is missing"));
+        let e = &c.encoded;
         reports.push(ItemReport {
             mesh: r.mesh,
             primitive: r.primitive,
@@ -223,17 +254,18 @@ pub fn encode(loaded: &Loaded, params: &Params, file: &str) -> Result<(Document,
             sections: e.report.sections.clone(),
             stream_bytes: e.bytes.len(),
             stream_bpfv: metrics::bpfv(e.bytes.len(), a.vertex_count, a.frame_count),
-            plain,
-            deblocked,
-            signalled,
-            flagged_frames,
-            smoothed,
-            encode_seconds,
-            decode_seconds,
+            plain: quality(Some(DeblockMode::Off))?.ok_or_else(missing)?,
+            deblocked: quality(Some(DeblockMode::Paper))?.ok_or_else(missing)?,
+            signalled: quality(Some(DeblockMode::Signalled))?,
+            flagged_frames: c.flagged_frames,
+            smoothed: quality(Some(DeblockMode::Smoothed))?.ok_or_else(missing)?,
+            encode_seconds: c.encode_seconds,
+            decode_seconds: c.decode_seconds,
         });
-        decoded_frames.push(d.animation);
-        streams.push(e.bytes);
     }
+    // The accessors' min/max describe what a decoder gives by default.
+    let decoded_frames: Vec<Animation> = coded.iter().map(|c| frames_of(c, None).cloned().unwrap_or_default()).collect();
+    let streams: Vec<Vec<u8>> = coded.into_iter().map(|c| c.encoded.bytes).collect();
     let attachments: Vec<extension::Attachment> = slots
         .into_iter()
         .zip(streams)

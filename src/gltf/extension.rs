@@ -56,7 +56,9 @@ fn index(v: &Value, pointer: &str) -> Option<usize> {
 /// (matched by mesh, primitive and frame times; clips with equal times in item order).
 pub fn locate(doc: &Document, items: &[(AnimationRef, Animation)]) -> Result<Vec<FrameSlots>, GltfError> {
     let nodes = doc.list("nodes");
-    let mut used: Vec<(usize, usize, usize)> = Vec::new(); // (mesh, animation, sampler) taken
+    // (mesh, primitive, animation, sampler) taken: the primitives of a mesh share its weights
+    // samplers, so each primitive may claim each sampler once.
+    let mut used: Vec<(usize, usize, usize, usize)> = Vec::new();
     let mut out = Vec::with_capacity(items.len());
     for (r, a) in items {
         let path = format!("meshes[{}].primitives[{}]", r.mesh, r.primitive);
@@ -74,7 +76,7 @@ pub fn locate(doc: &Document, items: &[(AnimationRef, Animation)]) -> Result<Vec
                 let (Some(node), Some(s)) = (index(ch, "/target/node"), index(ch, "/sampler")) else { continue };
                 if ch.pointer("/target/path").and_then(Value::as_str) != Some("weights")
                     || !instancing.contains(&node)
-                    || used.contains(&(r.mesh, ai, s))
+                    || used.contains(&(r.mesh, r.primitive, ai, s))
                 {
                     continue;
                 }
@@ -90,7 +92,7 @@ pub fn locate(doc: &Document, items: &[(AnimationRef, Animation)]) -> Result<Vec
         }
         let (animation, sampler, output) =
             found.ok_or_else(|| doc.err(&path, "no weights sampler plays these frames (not a per-frame document?)"))?;
-        used.push((r.mesh, animation, sampler));
+        used.push((r.mesh, r.primitive, animation, sampler));
         // Which target each key shows, from the one-hot weights.
         let w = read_accessor_f32(doc, output)?.values;
         if w.len() != a.frame_count * target_count {
@@ -131,6 +133,30 @@ fn set_min_max(doc: &mut Document, accessor: usize, values: &[f32]) {
     let a = accessor_mut(doc, accessor);
     a.insert("min".into(), json!(lo));
     a.insert("max".into(), json!(hi));
+}
+
+/// Target deltas such that `base + delta` in f32 gives the decoded frame bit for bit wherever
+/// some f32 delta does (plain `x - b` can round off by an ulp, so the saved file would not hold
+/// the frames the encoder measured); elsewhere the nearest delta.
+fn deltas(frame: &[f32], base: &[f32]) -> Vec<f32> {
+    frame.iter().zip(base).map(|(&x, &b)| super::write::exact_delta(b, x).unwrap_or(x - b)).collect()
+}
+
+/// The frames a decoded file holds for `frames` decoded into `slots`, when the primitive's
+/// POSITION is `base`: a frame stored as a target reads back as `base + delta` in f32, which is
+/// the frame itself except where no f32 delta reaches it (a coordinate near zero against a
+/// large base: off by under an ulp of the base); the base frame reads back as `base`. What the
+/// encoder measures, so that its figures are those of the decoded file.
+pub fn as_stored(frames: &Animation, slots: &FrameSlots, base: &[f32]) -> Animation {
+    let mut out = frames.clone();
+    for k in 0..out.frame_count.min(slots.frame_count) {
+        let stored = match slots.target_of(k) {
+            None => base.to_vec(),
+            Some(_) => deltas(frames.frame(k), base).iter().zip(base).map(|(d, b)| b + d).collect(),
+        };
+        out.frame_mut(k).copy_from_slice(&stored);
+    }
+    out
 }
 
 fn strip_data(doc: &mut Document, accessor: usize) {
@@ -178,7 +204,7 @@ pub fn attach(doc: &mut Document, attachments: &[Attachment]) -> Result<(), Gltf
                     None => {}
                     Some(t) => {
                         let acc = *targets.get(t).ok_or_else(|| doc.err(&path, format!("target {t} out of range")))?;
-                        let delta: Vec<f32> = frame.iter().zip(&base_positions).map(|(x, b)| x - b).collect();
+                        let delta = deltas(frame, &base_positions);
                         set_min_max(doc, acc, &delta);
                         strip_data(doc, acc);
                     }
@@ -201,12 +227,20 @@ pub fn attach(doc: &mut Document, attachments: &[Attachment]) -> Result<(), Gltf
         }
         set_min_max(doc, position, &base_positions);
         strip_data(doc, position);
-        if let Some(ind) = index(&prim, "/indices") {
+        let indices = index(&prim, "/indices");
+        if let Some(ind) = indices {
             strip_data(doc, ind);
         }
         let prim = doc.json["meshes"][m]["primitives"][p].as_object_mut().expect("primitive is an object");
+        // The indices accessor has no data until decoding; loaders such as tinygltf refuse a
+        // primitive whose `indices` accessor has no bufferView, so the reference moves into the
+        // extension and comes back on decoding.
+        prim.remove("indices");
         let ext = prim.entry("extensions").or_insert_with(|| json!({}));
-        ext[EXTENSION] = json!({ "streams": streams });
+        ext[EXTENSION] = match indices {
+            Some(ind) => json!({ "streams": streams, "indices": ind }),
+            None => json!({ "streams": streams }),
+        };
     }
     add_extension_name(doc, "extensionsUsed");
     add_extension_name(doc, "extensionsRequired");
@@ -324,7 +358,7 @@ pub fn fill(doc: &mut Document, decoded: &[(StreamRef, Animation)]) -> Result<()
             for k in 0..sl.frame_count {
                 let Some(t) = sl.target_of(k) else { continue };
                 let acc = *targets.get(t).ok_or_else(|| doc.err(&path, format!("firstTarget: target {t} out of range ({} targets)", targets.len())))?;
-                let delta: Vec<f32> = a.frame(k).iter().zip(&base_positions).map(|(x, b)| x - b).collect();
+                let delta = deltas(a.frame(k), &base_positions);
                 fill_floats(doc, acc, &delta, Some(ARRAY_BUFFER), true, &format!("{path}.targets[{t}]"))?;
                 weights[k * targets.len() + t] = 1.0;
             }
@@ -338,7 +372,17 @@ pub fn fill(doc: &mut Document, decoded: &[(StreamRef, Animation)]) -> Result<()
             }
             fill_floats(doc, output, &weights, None, false, &format!("animations[{}].samplers[{}].output", sl.animation, sl.sampler))?;
         }
-        if let Some(ind) = index(&prim, "/indices") {
+        // Where the indices are: in the extension (see `attach`), or still on the primitive.
+        let ext_indices = match prim.pointer(&format!("/extensions/{EXTENSION}/indices")) {
+            None => None,
+            Some(v) => Some(
+                v.as_u64()
+                    .map(|x| x as usize)
+                    .filter(|&i| i < doc.list("accessors").len())
+                    .ok_or_else(|| doc.err(format!("{path}.extensions.{EXTENSION}.indices"), format!("not an accessor index: {v}")))?,
+            ),
+        };
+        if let Some(ind) = ext_indices.or_else(|| index(&prim, "/indices")) {
             let a = &list[0].1;
             let acc = doc.list("accessors")[ind].clone();
             let n = acc.get("count").and_then(Value::as_u64).unwrap_or(0) as usize;
@@ -358,6 +402,9 @@ pub fn fill(doc: &mut Document, decoded: &[(StreamRef, Animation)]) -> Result<()
             am.remove("byteOffset");
         }
         let prim = doc.json["meshes"][m]["primitives"][p].as_object_mut().expect("primitive is an object");
+        if let Some(ind) = ext_indices {
+            prim.insert("indices".into(), json!(ind));
+        }
         if let Some(ext) = prim.get_mut("extensions").and_then(Value::as_object_mut) {
             ext.remove(EXTENSION);
             if ext.is_empty() {
