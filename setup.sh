@@ -2,7 +2,8 @@
 # One-command set-up for coddyac's development and tests: `bash setup.sh [--with-browser]`.
 #
 # Installs what the tests use beside Rust (Debian 12):
-#   - Debian packages libtinygltf-dev (tinygltf 2.7), draco (1.5.5), g++; chromium only with
+#   - Debian packages libtinygltf-dev (tinygltf 2.7), draco (1.5.5), g++, fonts-dejavu-core (the
+#     font of the `coddyac compare` charts); chromium only with
 #     --with-browser or CODDYAC_BROWSER=1 (headless rendering tests). apt is skipped when all of
 #     them are already installed.
 #   - the pinned npm packages of tools/package-lock.json (Khronos glTF-Validator, gltfpack,
@@ -42,7 +43,7 @@ step_done() {
 
 # --- Debian packages ------------------------------------------------------------------------
 step "Debian packages"
-packages=(libtinygltf-dev draco g++)
+packages=(libtinygltf-dev draco g++ fonts-dejavu-core)
 if [[ "$WITH_BROWSER" == 1 ]]; then
   packages+=(chromium)
 fi
