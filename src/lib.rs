@@ -10,6 +10,7 @@
 
 pub mod animation;
 pub mod codec;
+pub mod compare;
 pub mod deblock;
 pub mod gltf;
 pub mod metrics;

@@ -145,6 +145,19 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Rate–distortion against Draco (per frame) and meshopt (gltfpack -cc, glTF-Transform):
+    /// CSV, JSON, SVG/PNG charts and a markdown report in OUT (default compare-out/NAME/).
+    Compare {
+        input: PathBuf,
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Few settings per codec (a first look, and the tests).
+        #[arg(long)]
+        quick: bool,
+        /// Codec families to run (comma-separated): ours, draco, gltfpack, meshopt.
+        #[arg(long, value_delimiter = ',', default_value = "ours,draco,gltfpack,meshopt")]
+        codecs: Vec<String>,
+    },
     /// Write one of the animations the project generates (twisting_bar, waving_cloth, bending_tube).
     Sample {
         name: String,
@@ -397,6 +410,23 @@ fn run(command: Command) -> Result<()> {
             } else {
                 print_items(&format!("{} -> {}", input.display(), output.display()), compressed_bytes, &reports);
             }
+            Ok(())
+        }
+        Command::Compare { input, out, quick, codecs } => {
+            if let Some(bad) = codecs.iter().find(|c| !coddyac::compare::FAMILIES.contains(&c.as_str())) {
+                return Err(format!("unknown codec family {bad:?}; known: {}", coddyac::compare::FAMILIES.join(", ")));
+            }
+            let mut opts = coddyac::compare::Options::new(out.unwrap_or_else(|| coddyac::compare::default_out(&input)));
+            opts.quick = quick;
+            opts.codecs = codecs;
+            let s = coddyac::compare::run(&input, &opts).map_err(|e| e.to_string())?;
+            for m in &s.missing {
+                println!("missing: {m}");
+            }
+            for p in &s.points {
+                println!("{:<24} {:<22} {:>10} B {:>8.4} bpfv  KG {:>8.4}  STED {:.5}", p.codec, p.setting, p.bytes, p.bpfv, p.kg, p.sted);
+            }
+            println!("report: {}", s.report.display());
             Ok(())
         }
         Command::Sample { name, output } => {
