@@ -78,8 +78,10 @@ pub fn encode(anim: &Animation, params: &Params) -> Result<Encoded, CodecError> 
     // Scale: bounding-box diagonal and average edge length (equation 3's l).
     let diagonal = bounding_diagonal(anim);
     let edge_length = average_edge_length(anim, &welded_triangles, &welding.welded_of, &welding.representative);
-    let feature_step = diagonal.max(f64::MIN_POSITIVE) / (params.feature_bits as f64).exp2();
-    let feature_step = feature_step as f32 as f64; // the decoder reads it as f32
+    // The decoder reads the step as f32 and refuses zero: a tiny (or zero, all vertices at one
+    // point) diagonal must not underflow to 0 in f32.
+    let feature_step = (diagonal / (params.feature_bits as f64).exp2()).max(f32::MIN_POSITIVE as f64);
+    let feature_step = feature_step as f32 as f64;
 
     // Clusters over whole trajectories (subsampled in time for long clips).
     let stride = f.div_ceil(CLUSTERING_FRAMES).max(1);
