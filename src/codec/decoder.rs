@@ -42,6 +42,10 @@ pub fn decode(bytes: &[u8], limits: &Limits) -> Result<Decoded, CodecError> {
     limit(&head, "frames", f as u64, limits.max_frames as u64)?;
     limit(&head, "clusters", header.clusters as u64, super::MAX_CLUSTERS as u64)?;
     limit(&head, "vertex-frames", (v as u64) * (f as u64), limits.max_vertex_frames)?;
+    // Checked before anything is allocated: vertex counts elsewhere (welding map, connectivity)
+    // must then equal v, so this bounds every allocation by the input size.
+    let by_size = (bytes.len() as u64).saturating_mul(limits.max_vertex_frames_per_byte);
+    limit(&head, "vertex-frames for the stream's size", (v as u64) * (f as u64), by_size)?;
     if f == 0 || v == 0 || header.clusters == 0 || header.segment_frames == 0 {
         return Err(CodecError::corrupt("HEAD", head.offset, "zero vertices, frames, clusters or segment length"));
     }
@@ -67,14 +71,14 @@ pub fn decode(bytes: &[u8], limits: &Limits) -> Result<Decoded, CodecError> {
     let conn_section = expect(&sections, 2, tag::CONNECTIVITY)?;
     let cerr = |s: String| CodecError::corrupt("CONN", conn_section.offset, s);
     let mut dec = RangeDecoder::new(conn_section.payload);
-    let welded_of = layout::decode_welding(&mut dec, limits.max_vertices).map_err(cerr)?;
+    let welded_of = layout::decode_welding(&mut dec, header.vertices).map_err(cerr)?;
     if welded_of.len() != v {
         return Err(cerr(format!("welding map has {} vertices, header says {v}", welded_of.len())));
     }
     let welded_count = welded_of.iter().map(|&w| w as usize + 1).max().unwrap_or(0);
     let conn = connectivity::decode(
         &mut dec,
-        &connectivity::Limits { max_vertices: limits.max_vertices, max_triangles: limits.max_triangles },
+        &connectivity::Limits { max_vertices: header.vertices, max_triangles: limits.max_triangles },
     )
     .map_err(|e| cerr(e.to_string()))?;
     let coded = conn.coded_vertex_count();

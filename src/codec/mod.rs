@@ -45,11 +45,15 @@ pub struct Limits {
     pub max_frames: u32,
     /// Bounds the decoded output: vertices × frames.
     pub max_vertex_frames: u64,
+    /// Bounds vertices × frames by the stream's size: a few bytes cannot ask for gigabytes.
+    /// 1024 vertex-frames per byte is 0.008 bits per vertex and frame, far below what any
+    /// real stream reaches (connectivity alone costs more).
+    pub max_vertex_frames_per_byte: u64,
 }
 
 impl Default for Limits {
     fn default() -> Self {
-        Limits { max_vertices: MAX_VERTICES, max_triangles: 1 << 26, max_frames: MAX_FRAMES, max_vertex_frames: 1 << 28 }
+        Limits { max_vertices: MAX_VERTICES, max_triangles: 1 << 26, max_frames: MAX_FRAMES, max_vertex_frames: 1 << 28, max_vertex_frames_per_byte: 1024 }
     }
 }
 
