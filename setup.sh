@@ -115,6 +115,20 @@ else
 fi
 step_done
 
+# --- cargo-fuzz (the CI's fuzzing step, fuzz/) ----------------------------------------------
+# Needs the nightly toolchain to run the targets; installing cargo-fuzz itself took 2 min 11 s
+# on 2 cores (cargo install --locked, cargo-fuzz 0.13.2).
+step "cargo-fuzz"
+if cargo fuzz --version >/dev/null 2>&1; then
+  echo "   already installed: $(cargo fuzz --version)"
+else
+  cargo install cargo-fuzz --locked
+fi
+if ! rustup toolchain list 2>/dev/null | grep -q '^nightly'; then
+  rustup toolchain install nightly --profile minimal
+fi
+step_done
+
 # --- the crate ------------------------------------------------------------------------------
 step "cargo build --release"
 cargo build --release
