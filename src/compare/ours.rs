@@ -59,9 +59,9 @@ pub(crate) fn run(subject: &Subject, settings: &[Setting]) -> Result<Vec<Point>,
         let stream_bytes: usize = reports.iter().map(|r| r.stream_bytes).sum();
         // Decode the file as a user would: parse it, decode its stream, fill standard glTF.
         let reread = crate::gltf::Document::from_slice(&glb, None, &subject.name).map_err(pipeline::Error::from)?;
-        for (mode, codec) in [(DeblockMode::Off, OURS), (DeblockMode::Paper, OURS_DEBLOCKED)] {
+        for (mode, codec) in [(DeblockMode::Off, OURS), (DeblockMode::Signalled, OURS_DEBLOCKED)] {
             let t = Instant::now();
-            let (_, decoded) = pipeline::decode(&reread, mode, &DeblockParams::default())?;
+            let (_, decoded) = pipeline::decode(&reread, Some(mode), &DeblockParams::default())?;
             let decode_seconds = t.elapsed().as_secs_f64();
             let a = decoded.into_iter().next().map(|(_, a)| a).ok_or_else(|| CompareError::Input { file: file.clone(), msg: "the compressed file decoded to no animation".into() })?;
             let q = subject.measure(&transformed(&a, &subject.transform))?;
