@@ -77,7 +77,7 @@ pub fn decode_path(data: &[u8]) {
         Ok(doc) => doc,
         Err(e) => return check_gltf_error(&e),
     };
-    match pipeline::decode(&doc, DeblockMode::Paper, &DeblockParams::default()) {
+    match pipeline::decode(&doc, Some(DeblockMode::Paper), &DeblockParams::default()) {
         Ok((out, decoded)) => {
             for (_, a) in &decoded {
                 assert_eq!(a.positions.len(), a.vertex_count * a.frame_count * 3);
@@ -131,7 +131,7 @@ pub fn structured_input(data: &[u8]) -> (Animation, Params) {
         source: Source::default(),
     };
     // A full basis: the error left is quantisation, which the bound below covers.
-    let params = Params { pca_error: 0.0, clusters, feature_bits, basis_bits: 12, segment_frames, max_basis: 3 * f };
+    let params = Params { pca_error: 0.0, clusters, feature_bits, basis_bits: 12, segment_frames, max_basis: 3 * f, ..Params::default() };
     (anim, params)
 }
 

@@ -104,11 +104,12 @@ pub fn encode(anim: &Animation, params: &Params) -> Result<Encoded, CodecError> 
         labels[kk] = labels[features::root(&conn.predictors, kk)];
     }
     // STED weighs edge-length errors relative to each edge: clusters of short edges
-    // get a finer step, in proportion to their mean edge length.
+    // get a finer step, in proportion to their mean edge length. Never a coarser one, so
+    // the error bound that the feature bits promise holds for every cluster.
     let exponents: Vec<i32> = cluster_edge_lengths(anim, &conn.triangles, &labels, source, k)
         .iter()
         .map(|&lc| if params.edge_adaptive_steps && lc > 0.0 { (4.0 * (lc / edge_length).log2()).round() as i32 } else { 0 })
-        .map(|e| e.clamp(-features::MAX_STEP_EXPONENT, features::MAX_STEP_EXPONENT))
+        .map(|e| e.clamp(-features::MAX_STEP_EXPONENT, 0))
         .collect();
     let steps = super::cluster_steps(feature_step, &exponents);
     let mut enc = RangeEncoder::new();

@@ -86,6 +86,10 @@ impl Default for DeblockParams {
 /// (≈1e-7 relative), and moving clusters by them would only add noise to exact frames.
 pub const NEGLIGIBLE_FORCE: f64 = 1e-6;
 
+/// A fitted rotation that moves any vertex of its cluster by more than this many times the
+/// largest boundary force is taken as a failed fit (translation instead; see `deblock_frame`).
+pub const MAX_MOVE_FACTOR: f64 = 2.0;
+
 /// One rigid move of one cluster: its vertices x become `rotation · x + translation`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ClusterMove {
@@ -238,7 +242,19 @@ fn run_frame(topo: &DeblockTopology, pos: &mut [P3], params: &DeblockParams) -> 
         last = l_avg;
 
         cluster_forces(topo, k, pos, Some((&mut d, &mut p)));
-        let (mv, translated_only) = match fit_rigid(&d, &p) {
+        // Ambiguity: the paper says the rotation may "fail" and then "not describe the
+        // rotation we are looking for". We also take as failed a fit that would move some
+        // vertex of the cluster by more than MAX_MOVE_FACTOR × the largest boundary force:
+        // a rotation fitted to a short or nearly straight boundary swings the far side of
+        // the cluster, which no border artifact asks for (seen on thin, open meshes).
+        let largest_force = d.iter().zip(&p).map(|(d, p)| dist(*d, *p)).fold(0.0, f64::max);
+        let plausible = |t: &RigidTransform| {
+            topo.clusters[k].vertices.iter().all(|&v| {
+                let x = pos[v as usize];
+                dist(t.apply(x), x) <= MAX_MOVE_FACTOR * largest_force
+            })
+        };
+        let (mv, translated_only) = match fit_rigid(&d, &p).filter(plausible) {
             Some(t) => (t, false),
             None => {
                 // Eq. 5: t = mean force = centroid(P) − centroid(D).
