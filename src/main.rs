@@ -130,6 +130,10 @@ enum Command {
         /// Longest segment in frames.
         #[arg(long)]
         segment_frames: Option<usize>,
+        /// Keep the uncompressed frames in the file too, so that loaders without the
+        /// extension still play it (the extension is then optional: extensionsUsed only).
+        #[arg(long)]
+        fallback: bool,
         #[command(flatten)]
         read: ReadArgs,
         /// Write the per-item report as JSON to this file.
@@ -334,7 +338,7 @@ fn run(command: Command) -> Result<()> {
             }
             Ok(())
         }
-        Command::Encode { inputs, output, quality, error, clusters, feature_bits, basis_bits, segment_frames, read, report, json } => {
+        Command::Encode { inputs, output, quality, error, clusters, feature_bits, basis_bits, segment_frames, fallback, read, report, json } => {
             let mut params = params_of(quality);
             if let Some(x) = error {
                 params.pca_error = x;
@@ -368,7 +372,7 @@ fn run(command: Command) -> Result<()> {
                     };
                     let r = (|| {
                         let l = pipeline::load(input, &opts).map_err(|e| e.to_string())?;
-                        let (doc, reports) = pipeline::encode(&l, &params, &input.display().to_string()).map_err(|e| e.to_string())?;
+                        let (doc, reports) = pipeline::encode_with(&l, &params, &input.display().to_string(), fallback).map_err(|e| e.to_string())?;
                         save(&doc, &out, &[input])?;
                         let size = std::fs::metadata(&out).map(|m| m.len()).unwrap_or(0);
                         Ok((out, size, reports))

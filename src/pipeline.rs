@@ -188,6 +188,12 @@ pub struct ItemReport {
 
 /// Encodes every item of `loaded` into a compressed document.
 pub fn encode(loaded: &Loaded, params: &Params, file: &str) -> Result<(Document, Vec<ItemReport>), Error> {
+    encode_with(loaded, params, file, false)
+}
+
+/// [`encode`]; with `fallback` the uncompressed per-frame data stays in the file beside the
+/// streams, and the extension is optional (`extensionsUsed` only).
+pub fn encode_with(loaded: &Loaded, params: &Params, file: &str, fallback: bool) -> Result<(Document, Vec<ItemReport>), Error> {
     let mut doc = to_per_frame(loaded)?;
     let slots = extension::locate(&doc, &loaded.items)?;
     let cerr = |source| Error::Codec { file: file.to_string(), source };
@@ -272,7 +278,7 @@ pub fn encode(loaded: &Loaded, params: &Params, file: &str) -> Result<(Document,
         .zip(&decoded_frames)
         .map(|((slots, stream), decoded)| extension::Attachment { slots, stream, decoded })
         .collect();
-    extension::attach(&mut doc, &attachments)?;
+    extension::attach_with(&mut doc, &attachments, fallback)?;
     Ok((doc, reports))
 }
 

@@ -182,6 +182,21 @@ pub struct Attachment<'a> {
 
 /// Puts the streams into the document and strips the data they replace.
 pub fn attach(doc: &mut Document, attachments: &[Attachment]) -> Result<(), GltfError> {
+    attach_with(doc, attachments, false)
+}
+
+/// [`attach`], or with `fallback` keep the uncompressed data: the accessors keep their
+/// bufferViews (and their min/max, which describe that data), the extension is listed in
+/// `extensionsUsed` only, and a loader without it reads the file as plain glTF.
+pub fn attach_with(doc: &mut Document, attachments: &[Attachment], fallback: bool) -> Result<(), GltfError> {
+    let strip = |doc: &mut Document, accessor: usize, values: Option<&[f32]>| {
+        if !fallback {
+            if let Some(v) = values {
+                set_min_max(doc, accessor, v);
+            }
+            strip_data(doc, accessor);
+        }
+    };
     let mut by_primitive: BTreeMap<(usize, usize), Vec<&Attachment>> = BTreeMap::new();
     for a in attachments {
         by_primitive.entry((a.slots.mesh, a.slots.primitive)).or_default().push(a);
@@ -205,8 +220,7 @@ pub fn attach(doc: &mut Document, attachments: &[Attachment]) -> Result<(), Gltf
                     Some(t) => {
                         let acc = *targets.get(t).ok_or_else(|| doc.err(&path, format!("target {t} out of range")))?;
                         let delta = deltas(frame, &base_positions);
-                        set_min_max(doc, acc, &delta);
-                        strip_data(doc, acc);
+                        strip(doc, acc, Some(&delta));
                     }
                 }
             }
@@ -214,7 +228,7 @@ pub fn attach(doc: &mut Document, attachments: &[Attachment]) -> Result<(), Gltf
             if output >= doc.list("accessors").len() {
                 return Err(doc.err(&path, "weights sampler output out of range"));
             }
-            strip_data(doc, output);
+            strip(doc, output, None);
             let view = doc.add_buffer_view(&a.stream, None);
             streams.push(json!({
                 "bufferView": view,
@@ -225,9 +239,8 @@ pub fn attach(doc: &mut Document, attachments: &[Attachment]) -> Result<(), Gltf
                 "fillsPosition": i == filler,
             }));
         }
-        set_min_max(doc, position, &base_positions);
-        strip_data(doc, position);
-        let indices = index(&prim, "/indices");
+        strip(doc, position, Some(&base_positions));
+        let indices = if fallback { None } else { index(&prim, "/indices") };
         if let Some(ind) = indices {
             strip_data(doc, ind);
         }
@@ -235,7 +248,9 @@ pub fn attach(doc: &mut Document, attachments: &[Attachment]) -> Result<(), Gltf
         // The indices accessor has no data until decoding; loaders such as tinygltf refuse a
         // primitive whose `indices` accessor has no bufferView, so the reference moves into the
         // extension and comes back on decoding.
-        prim.remove("indices");
+        if indices.is_some() {
+            prim.remove("indices");
+        }
         let ext = prim.entry("extensions").or_insert_with(|| json!({}));
         ext[EXTENSION] = match indices {
             Some(ind) => json!({ "streams": streams, "indices": ind }),
@@ -243,7 +258,9 @@ pub fn attach(doc: &mut Document, attachments: &[Attachment]) -> Result<(), Gltf
         };
     }
     add_extension_name(doc, "extensionsUsed");
-    add_extension_name(doc, "extensionsRequired");
+    if !fallback {
+        add_extension_name(doc, "extensionsRequired");
+    }
     doc.compact()
 }
 
