@@ -1,11 +1,13 @@
 #!/usr/bin/env python3
 """Independent decoder of a Coddyac 1.0 stream, written from Appendix A of the README only.
 
-Usage: peek.py FILE.glb [--positions OUT.json]
+Usage: peek.py FILE.glb|STREAM.cdyc [--positions OUT.json] [--compare DECODED.glb]
 Decodes the first stream of the first primitive that carries the extension and prints the
 container, HEAD, the first CONN elements, triangle/vertex counts, basis sizes; with
 --positions it also writes the decoded frames (input layout) and triangles as JSON, so they
-can be compared with `coddyac decode --deblock off`. Pure Python (slow, for small files).
+can be compared with `coddyac decode --deblock off`; --compare does that comparison itself
+against such a decoded file (one primitive, one clip; exit code 1 when they differ). It reads
+DBLK (signalled deblocking) but does not deblock. Pure Python (slow, for small files).
 """
 import json, math, struct, sys
 
@@ -99,6 +101,138 @@ def wrap32(x):
     return (x + (1 << 31)) % (1 << 32) - (1 << 31)
 
 
+def f32(x):
+    """Rounds a float64 to float32 (round to nearest even), as `x as f32` does."""
+    return struct.unpack("<f", struct.pack("<f", x))[0]
+
+
+def dot8(a, b):
+    """Dot product in the order of nalgebra's unrolled `dot` (A.9.1): 8 accumulators over
+    whole blocks of 8, combined as (acc0+acc4), (acc1+acc5), (acc2+acc6), (acc3+acc7), then
+    the remaining elements one by one."""
+    n = len(a); acc = [0.0] * 8; i = 0
+    while n - i >= 8:
+        for m in range(8):
+            acc[m] += a[i + m] * b[i + m]
+        i += 8
+    res = 0.0
+    for m in range(4):
+        res += acc[m] + acc[m + 4]
+    for k in range(i, n):
+        res += a[k] * b[k]
+    return res
+
+
+def projector(E, N, D):
+    """P = (E^T E)^-1 E^T (N x D) exactly as A.9.1 specifies; E[j] is basis vector j."""
+    # Gram matrix: plain loop over d from 0.0.
+    G = [[0.0] * N for _ in range(N)]
+    for a in range(N):
+        for b in range(N):
+            x = 0.0
+            for d in range(D):
+                x += E[a][d] * E[b][d]
+            G[a][b] = x
+    # Cholesky, column by column (lower triangle of G, in place).
+    L = [row[:] for row in G]
+    for j in range(N):
+        for k in range(j):
+            f = -L[j][k]
+            for i in range(j, N):
+                L[i][j] = f * L[i][k] + L[i][j]
+        dj = L[j][j]
+        if not dj > 0.0:  # zero, negative or NaN: nalgebra's cholesky() fails
+            raise NotImplementedError("singular Gram matrix: the pseudo-inverse fallback is not implemented here")
+        L[j][j] = math.sqrt(dj)
+        for i in range(j + 1, N):
+            L[i][j] = L[i][j] / L[j][j]
+    # Inverse: solve L L^T x = e_col for each column.
+    inv = [[0.0] * N for _ in range(N)]
+    for col in range(N):
+        b = [1.0 if i == col else 0.0 for i in range(N)]
+        for i in range(N):  # forward: L y = b
+            c = b[i] / L[i][i]; b[i] = c
+            for r in range(i + 1, N):
+                b[r] = (-c) * L[r][i] + b[r]
+        for i in reversed(range(N)):  # backward: L^T x = y
+            dt = dot8([L[r][i] for r in range(i + 1, N)], b[i + 1:])
+            b[i] = (b[i] - dt) / L[i][i]
+        for i in range(N):
+            inv[i][col] = b[i]
+    P = []
+    for j in range(N):
+        row = []
+        for d in range(D):
+            x = 0.0
+            for i in range(N):
+                x += inv[j][i] * E[i][d]
+            row.append(x)
+        P.append(row)
+    return P
+
+
+def parallelograms(coded, tris):
+    """A.10: for each coded vertex k, the distinct (left, right, base) with all three < k:
+    a triangle (k, left, right) and the third vertex `base` of any triangle on edge left-right."""
+    across = {}
+    for t in tris:
+        for e in range(3):
+            a, b, c = t[e], t[(e + 1) % 3], t[(e + 2) % 3]
+            across.setdefault((min(a, b), max(a, b)), []).append(c)
+    out = [set() for _ in range(coded)]
+    for t in tris:
+        for e in range(3):
+            k, a, b = t[e], t[(e + 1) % 3], t[(e + 2) % 3]
+            if k >= coded or a >= k or b >= k:
+                continue
+            for c in across[(min(a, b), max(a, b))]:
+                if c < k and c != a and c != b:
+                    out[k].add((a, b, c))
+    return [sorted(x) for x in out]
+
+
+def glb_json_bin(path):
+    b = open(path, "rb").read()
+    jl = struct.unpack("<I", b[12:16])[0]
+    return json.loads(b[20:20 + jl]), b[28 + jl:]
+
+
+def accessor(j, binc, i):
+    """Values of a (tightly packed or strided) FLOAT / unsigned-int accessor, flattened."""
+    a = j["accessors"][i]; bv = j["bufferViews"][a["bufferView"]]
+    fmt, size = {5126: ("f", 4), 5125: ("I", 4), 5123: ("H", 2), 5121: ("B", 1)}[a["componentType"]]
+    n = {"SCALAR": 1, "VEC3": 3}[a["type"]]
+    o = bv.get("byteOffset", 0) + a.get("byteOffset", 0); stride = bv.get("byteStride", n * size)
+    return [x for e in range(a["count"]) for x in struct.unpack_from("<" + fmt * n, binc, o + e * stride)]
+
+
+def compare(out, path):
+    """Compares peek's frames and triangles with a standard per-frame glTF written by
+    `coddyac decode --deblock off` (POSITION = frame 0, target k = frame k - POSITION)."""
+    j, binc = glb_json_bin(path)
+    p = j["meshes"][0]["primitives"][0]
+    base = accessor(j, binc, p["attributes"]["POSITION"])
+    idx = accessor(j, binc, p["indices"])
+    tris = [list(idx[i:i + 3]) for i in range(0, len(idx), 3)]
+    worst, scale, exact = 0.0, max(abs(x) for x in base) or 1.0, 0
+    F = len(out["positions"])
+    for k in range(F):
+        mine = [c for v in out["positions"][k] for c in v]
+        if k == 0:
+            theirs, same = base, mine == base
+        else:
+            delta = accessor(j, binc, p["targets"][k]["POSITION"])
+            theirs = [f32(x + d) for x, d in zip(base, delta)]
+            # The decoder wrote delta = frame - POSITION in float32: compare those bits too.
+            same = [f32(m - b) for m, b in zip(mine, base)] == delta
+        exact += same
+        worst = max(worst, max(abs(a - b) for a, b in zip(mine, theirs)))
+    print(f"compare with {path}: triangles {'equal' if tris == out['triangles'] else 'DIFFER'} "
+          f"({len(tris)}); frames bit-identical (POSITION, float32 deltas): {exact} of {F}; "
+          f"max |position - (POSITION + delta)| {worst:.3g} = {worst / scale:.3g} of the largest coordinate")
+    return tris == out["triangles"] and worst <= 1e-6 * scale
+
+
 def glb_stream(path):
     b = open(path, "rb").read()
     jl = struct.unpack("<I", b[12:16])[0]
@@ -121,7 +255,8 @@ def decode(s, log):
         tag = s[pos:pos + 4].decode(); n = struct.unpack("<I", s[pos + 4:pos + 8])[0]
         log(f"section {tag} at {pos}: payload offset {pos + 8}, {n} bytes")
         secs[tag] = s[pos + 8:pos + 8 + n]; pos += 8 + n
-    assert pos == len(s) and list(secs) == ["HEAD", "TIME", "CONN", "LABL", "BASE", "FEAT"]
+    order = ["HEAD", "TIME", "CONN", "LABL", "BASE", "FEAT"]
+    assert pos == len(s) and list(secs) in (order, order + ["DBLK"]), "sections"
     V, F, K, S = struct.unpack("<4I", secs["HEAD"][:16]); step = struct.unpack("<f", secs["HEAD"][16:20])[0]
     log(f"HEAD V={V} F={F} K={K} S={S} step={step!r}")
     # CONN A.7.1
@@ -330,7 +465,12 @@ def decode(s, log):
         if r is not None and rd.bit(same[ctx]):
             label[k] = label[root(r)]; continue
         label[k] = lsym.dec(rd); assert label[k] < K
-    log(f"labels: first 16 {label[:16]}")
+    m_e = Int()  # A.8: one step exponent per cluster, one IntModel
+    expo = [m_e.s(rd) for _ in range(K)]
+    assert all(abs(e) <= 32 for e in expo) and not rd.overrun, "LABL"
+    steps = [step * math.exp2(e / 4) for e in expo]  # delta_c = delta * 2^(e_c/4)
+    log(f"labels: first 16 {label[:16]}; step exponents {expo}")
+    paras = parallelograms(coded, tris)
     # A.9 / A.10 per segment
     brd, frd = RD(secs["BASE"]), RD(secs["FEAT"])
     m_count, m_exp, m_mean, m_order, m_vec = Int(), Int(), Int(), Bit(), [Int() for _ in range(8)]
@@ -343,38 +483,22 @@ def decode(s, log):
         for i in range(D):
             r = m.s(brd)
             p = 2 * q[i - 3] - q[i - 6] if second and i >= 6 else (q[i - 3] if i >= 3 else 0)
+            assert -(1 << 31) <= p + r < (1 << 31), "sample outside i32"
             q.append(p + r)
         return q
 
     for seg in range(math.ceil(F / S)):
         fr0, fr1 = seg * S, min((seg + 1) * S, F); D = 3 * (fr1 - fr0)
-        mstep = step / math.sqrt(D)
         bases = []
         for c in range(K):
             N = m_count.u(brd); assert N <= min(D, 12288)
+            mstep = steps[c] / math.sqrt(D)
             mean = [x * mstep for x in signal(m_mean, D)]
             e_prev, E = 0, []
             for j in range(N):
                 e = e_prev + m_exp.s(brd); assert 0 <= e <= 128; e_prev = e
-                E.append([x * 2.0 ** (-e / 4) for x in signal(m_vec[min(j, 7)], D)])
-            # projector P = (E^T E)^-1 E^T by Cholesky (pure Python)
-            G = [[sum(E[a][i] * E[b][i] for i in range(D)) for b in range(N)] for a in range(N)]
-            L = [[0.0] * N for _ in range(N)]
-            for i in range(N):
-                for j in range(i + 1):
-                    sm = G[i][j] - sum(L[i][k] * L[j][k] for k in range(j))
-                    L[i][j] = math.sqrt(sm) if i == j else sm / L[j][j]
-            inv = [[0.0] * N for _ in range(N)]
-            for col in range(N):  # solve L L^T x = e_col
-                y = [0.0] * N
-                for i in range(N):
-                    y[i] = ((1.0 if i == col else 0.0) - sum(L[i][k] * y[k] for k in range(i))) / L[i][i]
-                x = [0.0] * N
-                for i in reversed(range(N)):
-                    x[i] = (y[i] - sum(L[k][i] * x[k] for k in range(i + 1, N))) / L[i][i]
-                for i in range(N):
-                    inv[i][col] = x[i]
-            P = [[sum(inv[j][a] * E[a][i] for a in range(N)) for i in range(D)] for j in range(N)]
+                E.append([x * math.exp2(-e / 4) for x in signal(m_vec[min(j, 7)], D)])
+            P = projector(E, N, D)
             bases.append((mean, E, P))
         all_n.append([len(b[1]) for b in bases])
         Q = [None] * coded
@@ -382,7 +506,7 @@ def decode(s, log):
         def T(u):
             u = root(u); mean, E, _ = bases[label[u]]; t = list(mean)
             for j, qj in enumerate(Q[u]):
-                w = qj * step
+                w = qj * steps[label[u]]
                 for i in range(D):
                     t[i] += w * E[j][i]
             return t
@@ -390,7 +514,10 @@ def decode(s, log):
         def project(c, t):
             mean, _, P = bases[c]; out = []
             for row in P:
-                x = sum(p * (ti - mi) for p, ti, mi in zip(row, t, mean)) / step
+                x = 0.0
+                for p, ti, mi in zip(row, t, mean):  # in i order, from 0.0
+                    x += p * (ti - mi)
+                x = x / steps[c]
                 out.append(0 if not math.isfinite(x) else int(max(-2**30, min(2**30, math.floor(abs(x) + 0.5) * (1 if x >= 0 else -1)))))
             return out
 
@@ -401,11 +528,16 @@ def decode(s, log):
             c = label[k]; N = len(bases[c][1])
             same_ = lambda u: label[root(u)] == c
             q = lambda u: Q[root(u)]
-            if p[0] == "par":
+            inside = [t for t in paras[k] if all(same_(u) for u in t)]
+            if inside:  # every parallelogram inside the cluster, averaged in integers
+                n_ = len(inside)
+                ctx, pr = 0, []
+                for j in range(N):
+                    sm = sum(q(a)[j] + q(b)[j] - q(cc)[j] for a, b, cc in inside)
+                    pr.append(max(-(1 << 31), min((1 << 31) - 1, (2 * sm + n_) // (2 * n_))))
+            elif p[0] == "par":
                 l, r, b = p[1], p[2], p[3]
-                if same_(l) and same_(r) and same_(b):
-                    ctx, pr = 0, [wrap32(q(l)[j] + q(r)[j] - q(b)[j]) for j in range(N)]
-                elif same_(l):
+                if same_(l):
                     ctx, pr = 1, list(q(l))
                 elif same_(r):
                     ctx, pr = 1, list(q(r))
@@ -420,17 +552,61 @@ def decode(s, log):
         assert not frd.overrun
         for i in range(V):  # A.11
             k = root(coded_of_welded[welded_of[i]]); c = label[k]; mean, E, _ = bases[c]
+            w = [qj * steps[c] for qj in Q[k]]
             for s_ in range(fr1 - fr0):
-                positions[fr0 + s_][i] = [mean[3 * s_ + cc] + sum(E[j][3 * s_ + cc] * (Q[k][j] * step) for j in range(len(E)))
-                                          for cc in range(3)]
+                out = []
+                for cc in range(3):
+                    x = mean[3 * s_ + cc]
+                    for j in range(len(E)):  # accumulated in j order, float64
+                        x += w[j] * E[j][3 * s_ + cc]
+                    out.append(f32(x))
+                positions[fr0 + s_][i] = out
     assert not brd.overrun
     log(f"basis sizes per segment: {all_n}")
-    return dict(positions=positions, triangles=otris)
+    dblk = None
+    if "DBLK" in secs:  # A.13
+        d = secs["DBLK"]
+        assert len(d) >= 9, "DBLK truncated"
+        rule, thr, cnt = d[0], struct.unpack("<f", d[1:5])[0], struct.unpack("<I", d[5:9])[0]
+        assert rule in (0, 1) and math.isfinite(thr) and 0.0 <= thr < 1.0 and cnt == F, "DBLK fields"
+        rd = RD(d[9:]); m = [Bit(), Bit()]; prev, flags = 0, []
+        for _ in range(F):
+            prev = rd.bit(m[prev]); flags.append(prev)
+        assert not rd.overrun, "DBLK flags end early"
+        dblk = dict(stop_rule=["prose", "pseudocode"][rule], threshold=thr, flags=flags)
+        log(f"DBLK stop rule {dblk['stop_rule']}, threshold {thr!r}, {sum(flags)} of {F} frames flagged")
+    labels_out = [label[coded_of_welded[welded_of[i]]] for i in range(V)]  # A.11
+    return dict(positions=positions, triangles=otris, labels=labels_out, deblocking=dblk)
+
+
+def checksum(out):
+    """FNV-1a 64 over the float32 bits of the positions (frame by frame, vertex, x y z), the
+    triangle indices and the per-vertex labels, each as a little-endian u32: the function of
+    the reference's golden-stream test (tests/golden.rs)."""
+    h = 0xcbf29ce484222325
+    def words():
+        for fr in out["positions"]:
+            for v in fr:
+                yield from struct.unpack("<3I", struct.pack("<3f", *v))
+        for t in out["triangles"]:
+            yield from t
+        yield from out["labels"]
+    for w in words():
+        for b in struct.pack("<I", w):
+            h = ((h ^ b) * 0x100000001b3) & 0xFFFFFFFFFFFFFFFF
+    return h
 
 
 if __name__ == "__main__":
-    ext, stream = glb_stream(sys.argv[1])
-    print(json.dumps(ext))
+    raw = open(sys.argv[1], "rb").read()
+    if raw[:4] == b"CDYC":  # a bare stream (e.g. tests/golden/v1.0.cdyc)
+        stream = raw
+    else:
+        ext, stream = glb_stream(sys.argv[1])
+        print(json.dumps(ext))
     out = decode(stream, print)
+    print(f"checksum (FNV-1a of positions, triangles, labels) {checksum(out):016x}")
     if "--positions" in sys.argv:
         json.dump(out, open(sys.argv[sys.argv.index("--positions") + 1], "w"))
+    if "--compare" in sys.argv:
+        sys.exit(0 if compare(out, sys.argv[sys.argv.index("--compare") + 1]) else 1)
