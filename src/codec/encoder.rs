@@ -208,7 +208,9 @@ pub fn encode(anim: &Animation, params: &Params) -> Result<Encoded, CodecError> 
         // Score deblocking on exactly what the decoder will see.
         let decoded = super::decoder::decode(&bytes, &super::Limits::default())?;
         if let Ok(ctx) = crate::metrics::StedContext::new(anim, &crate::metrics::StedParams::default()) {
-            let dp = crate::deblock::DeblockParams::default();
+            // DBLK stores the threshold as f32: score with the value the decoder will read.
+            let mut dp = crate::deblock::DeblockParams::default();
+            dp.threshold = dp.threshold as f32 as f64;
             let flags = super::signal::choose_flags(anim, &decoded, &dp, &ctx)
                 .map_err(|e| CodecError::invalid_input(format!("deblocking: {e}")))?;
             let section = super::signal::write_section(&super::Signalling { params: dp, flags: flags.clone() });
