@@ -252,7 +252,10 @@ pub fn write_per_frame(doc: &mut Document, items: &[(AnimationRef, Animation)]) 
             let plan = Plan { base, deltas: ds, from_frame0 };
             plans.insert(p, plan);
         }
-        let need_first = plans.values().any(|p| !p.from_frame0);
+        // A single frame still gets one target (zero deltas) and a one-key clip, so that it
+        // reads back as an animation of one frame rather than as an invalid empty accessor.
+        let single = frames_of_clip.iter().map(|a| a.frame_count).sum::<usize>() == 1;
+        let need_first = single || plans.values().any(|p| !p.from_frame0);
         // Target list: (clip, frame) for every frame except the base frame.
         let targets: Vec<(usize, usize)> = frames_of_clip
             .iter()
