@@ -37,11 +37,11 @@ fn every_truncated_glb_is_an_error() {
     for name in ["grid4x3_f2.cdy.glb", "grid5x4_f5.cdy.glb"] {
         let bytes = std::fs::read(corpus("decode_path", name)).unwrap();
         let full = Document::from_slice(&bytes, None, name).unwrap();
-        pipeline::decode(&full, DeblockMode::Paper, &DeblockParams::default()).unwrap();
+        pipeline::decode(&full, Some(DeblockMode::Paper), &DeblockParams::default()).unwrap();
         for cut in 0..bytes.len() {
             let r = Document::from_slice(&bytes[..cut], None, name)
                 .map_err(|e| e.to_string())
-                .and_then(|d| pipeline::decode(&d, DeblockMode::Paper, &DeblockParams::default()).map_err(|e| e.to_string()));
+                .and_then(|d| pipeline::decode(&d, Some(DeblockMode::Paper), &DeblockParams::default()).map_err(|e| e.to_string()));
             match r {
                 Ok(_) => panic!("{name}: the prefix of {cut} of {} bytes decoded", bytes.len()),
                 Err(msg) => assert!(msg.starts_with(name), "error does not name the file: {msg}"),

@@ -121,9 +121,9 @@ fn run_quality(rel: &str, loaded: &Loaded, q: Quality, dir: &Path) -> Run {
     compressed.save(&cpath).unwrap();
     check_compressed(&cpath, &what);
     let cdoc = Document::load(&cpath).unwrap();
-    for mode in [DeblockMode::Off, DeblockMode::Paper] {
+    for mode in [DeblockMode::Off, DeblockMode::Paper, DeblockMode::Signalled, DeblockMode::Smoothed] {
         let what = format!("{what} deblock {mode:?}");
-        let (decoded, streams) = pipeline::decode(&cdoc, mode, &DeblockParams::default()).unwrap_or_else(|e| panic!("{what}: decode: {e}"));
+        let (decoded, streams) = pipeline::decode(&cdoc, Some(mode), &DeblockParams::default()).unwrap_or_else(|e| panic!("{what}: decode: {e}"));
         assert_eq!(streams.len(), loaded.items.len(), "{what}: one stream per item");
         let dpath = dir.join(format!("decoded-{q:?}-{mode:?}.glb"));
         decoded.save(&dpath).unwrap();
@@ -136,6 +136,8 @@ fn run_quality(rel: &str, loaded: &Loaded, q: Quality, dir: &Path) -> Run {
             let stated = match mode {
                 DeblockMode::Off => &rep.plain,
                 DeblockMode::Paper => &rep.deblocked,
+                DeblockMode::Signalled => rep.signalled.as_ref().expect("the encoder signals deblocking by default"),
+                DeblockMode::Smoothed => &rep.smoothed,
             };
             let kg = naive_kg(a, b);
             assert!(close(kg, stated.kg, 1e-9), "{what}: {r:?}: KG of the saved decoded frames {kg} != reported {}", stated.kg);
@@ -427,7 +429,7 @@ fn synthetic_document_keeps_everything() {
     assert!(compressed.json["extensionsRequired"].as_array().unwrap().iter().any(|e| e == EXTENSION));
 
     for (stage, doc) in [("compressed", compressed.clone()), ("decoded", {
-        let (d, _) = pipeline::decode(&compressed, DeblockMode::Paper, &DeblockParams::default()).unwrap();
+        let (d, _) = pipeline::decode(&compressed, Some(DeblockMode::Paper), &DeblockParams::default()).unwrap();
         let p = dir.path().join("decoded.glb");
         d.save(&p).unwrap();
         let r = support::validator(&p);
@@ -483,7 +485,7 @@ fn synthetic_document_keeps_everything() {
 
     // The decoded animations (without deblocking, which does badly on these small open grids:
     // see the report printed above) are the input's, within the codec's error.
-    let (plain, _) = pipeline::decode(&compressed, DeblockMode::Off, &DeblockParams::default()).unwrap();
+    let (plain, _) = pipeline::decode(&compressed, Some(DeblockMode::Off), &DeblockParams::default()).unwrap();
     let plain_path = dir.path().join("plain.glb");
     plain.save(&plain_path).unwrap();
     let orig = read_all(&input);
@@ -506,7 +508,7 @@ fn stream_view(doc: &Document, prim: usize) -> usize {
 
 fn decode_err(doc: &Document) -> String {
     // Whatever is wrong, decoding returns (no panic), with an error.
-    match std::panic::catch_unwind(|| pipeline::decode(doc, DeblockMode::Paper, &DeblockParams::default())) {
+    match std::panic::catch_unwind(|| pipeline::decode(doc, Some(DeblockMode::Paper), &DeblockParams::default())) {
         Ok(Ok(_)) => panic!("decoding a broken document succeeded"),
         Ok(Err(e)) => e.to_string(),
         Err(_) => panic!("decoding a broken document panicked"),
@@ -519,7 +521,7 @@ fn broken_streams_are_errors() {
     let (_, _, good) = synthetic_compressed(dir.path());
     let name = good.name.clone();
     assert_eq!(name, "compressed.glb");
-    pipeline::decode(&good, DeblockMode::Paper, &DeblockParams::default()).expect("the unbroken document decodes");
+    pipeline::decode(&good, Some(DeblockMode::Paper), &DeblockParams::default()).expect("the unbroken document decodes");
     let view_start = |d: &Document, v: usize| d.json["bufferViews"][v]["byteOffset"].as_u64().unwrap_or(0) as usize;
 
     // A newer major version byte (offset 4 of the stream).
@@ -590,7 +592,7 @@ fn output_bytes_depend_only_on_input_and_options() {
     let doc = Document::from_slice(&one, None, "horse.glb").unwrap();
     let dec = |threads: usize| {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-        pool.install(|| pipeline::decode(&doc, DeblockMode::Paper, &DeblockParams::default()).unwrap().0.to_glb().unwrap())
+        pool.install(|| pipeline::decode(&doc, Some(DeblockMode::Paper), &DeblockParams::default()).unwrap().0.to_glb().unwrap())
     };
     assert!(dec(1) == dec(2), "decoding with 1 and 2 threads gives different bytes");
     // The synthetic document (two primitives in one mesh) too.
