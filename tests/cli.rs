@@ -73,17 +73,17 @@ fn every_command_on_a_sample() {
     assert!(j["files"][0]["items"][0]["stream_bytes"].as_u64().unwrap() > 0);
 
     let out = ok(d, &["decode", "y.glb", "-o", "z.glb"]);
-    assert!(out.contains("1 stream(s) decoded") && out.contains("Paper"), "{out}");
+    assert!(out.contains("1 stream(s) decoded") && out.contains("deblocking auto"), "{out}");
     let out = ok(d, &["decode", "y.glb", "-o", "z_off.glb", "--deblock", "off"]);
-    assert!(out.contains("Off"), "{out}");
+    assert!(out.contains("deblocking off"), "{out}");
 
     let j: Value = serde_json::from_str(&ok(d, &["metrics", "x.glb", "z.glb", "--json"])).expect("metrics --json is JSON");
     let m = &j[0]["metrics"];
     for k in ["kg", "sted", "sted_spatial", "sted_temporal", "max_error", "rms_error"] {
         assert!(m[k].as_f64().is_some_and(|x| x.is_finite() && x >= 0.0), "metrics.{k}: {j}");
     }
-    // The decoded file's KG is the one the encode report gives for deblocked frames.
-    let stated = item["deblocked"]["kg"].as_f64().unwrap();
+    // The decoded file's KG is the one the encode report gives for the default (signalled) deblocking.
+    let stated = item["signalled"]["kg"].as_f64().unwrap();
     let measured = m["kg"].as_f64().unwrap();
     assert!((stated - measured).abs() <= 1e-9 * stated, "metrics KG {measured} vs encode report {stated}");
     let out = ok(d, &["metrics", "x.glb", "z.glb"]);

@@ -32,6 +32,7 @@ fn isolated_vertices_claiming(v: u32, claimed: u32) -> Vec<u8> {
     let conn_bytes = enc.finish();
     let mut enc = RangeEncoder::new();
     features::encode_labels(&mut enc, &conn.predictors, &vec![0; conn.predictors.len()], 1);
+    features::encode_step_exponents(&mut enc, &[0]);
     let labels = enc.finish();
     let mut enc = RangeEncoder::new();
     basis::encode(&mut enc, &mut BasisModels::default(), &QuantisedBasis { mean: vec![0; 3], exponents: vec![], vectors: vec![] });
