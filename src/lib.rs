@@ -14,6 +14,7 @@ pub mod deblock;
 pub mod gltf;
 pub mod metrics;
 pub mod pipeline;
+pub mod render;
 pub mod samples;
 pub mod seq;
 

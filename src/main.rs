@@ -165,12 +165,49 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Draw one frame as a PNG (software rasteriser, front view): coloured by cluster or by error
+    /// against a reference; --compare draws decoded without deblocking | with deblocking | reference.
+    Render {
+        input: PathBuf,
+        /// Frame index (0-based).
+        #[arg(long, default_value_t = 0)]
+        frame: usize,
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Vertex colours: cluster index palette (labels from the stream), or error against --reference.
+        #[arg(long, value_enum, default_value = "clusters")]
+        color: ColorArg,
+        /// The original animation (for --color error and --compare).
+        #[arg(long)]
+        reference: Option<PathBuf>,
+        /// Image size W×H (or WxH) in pixels.
+        #[arg(long, default_value = "800x600", value_parser = parse_size)]
+        size: (u32, u32),
+        /// Three panels side by side: without deblocking | with deblocking | reference.
+        #[arg(long)]
+        compare: bool,
+        /// Deblocking of a compressed input (with --compare: of the middle panel).
+        #[arg(long, value_enum, default_value = "auto")]
+        deblock: DeblockArg,
+    },
     /// Write one of the animations the project generates (twisting_bar, waving_cloth, bending_tube).
     Sample {
         name: String,
         #[arg(short, long)]
         output: PathBuf,
     },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ColorArg {
+    Clusters,
+    Error,
+}
+
+fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
+    let (w, h) = s.split_once(['x', '×', 'X']).ok_or_else(|| format!("size {s:?}: expected W×H, e.g. 800x600"))?;
+    let num = |t: &str| t.trim().parse::<u32>().map_err(|_| format!("size {s:?}: {t:?} is not a whole number"));
+    Ok((num(w)?, num(h)?))
 }
 
 type Result<T> = std::result::Result<T, String>;
@@ -422,6 +459,26 @@ fn run(command: Command) -> Result<()> {
             } else {
                 print_items(&format!("{} -> {}", input.display(), output.display()), compressed_bytes, &reports);
             }
+            Ok(())
+        }
+        Command::Render { input, frame, output, color, reference, size, compare, deblock } => {
+            use coddyac::render;
+            let req = render::RenderRequest {
+                input: input.clone(),
+                frame,
+                color: match color {
+                    ColorArg::Clusters => render::ColorBy::Clusters,
+                    ColorArg::Error => render::ColorBy::Error,
+                },
+                reference,
+                width: size.0,
+                height: size.1,
+                compare,
+                deblock: deblock.mode(),
+            };
+            let img = render::render_file(&req).map_err(|e| e.to_string())?;
+            render::write_png(&img, &output).map_err(|e| e.to_string())?;
+            println!("{} frame {frame} -> {} ({}×{})", input.display(), output.display(), size.0, size.1);
             Ok(())
         }
         Command::Sample { name, output } => {
