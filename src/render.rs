@@ -15,8 +15,10 @@ use std::path::{Path, PathBuf};
 
 /// Background colour.
 pub const BACKGROUND: Rgb<u8> = Rgb([250, 250, 250]);
-const BORDER: [f64; 3] = [25.0, 25.0, 25.0];
+const BORDER: [u8; 3] = [25, 25, 25];
 const PLAIN: [f64; 3] = [200.0, 200.0, 200.0];
+/// Largest image side (the buffers take about 15 bytes per pixel).
+pub const MAX_SIDE: u32 = 4096;
 /// Fraction of the panel left free around the mesh.
 const MARGIN: f64 = 0.05;
 
@@ -27,7 +29,7 @@ pub enum RenderError {
     Pipeline(#[from] pipeline::Error),
     #[error("{file}: frame {frame} requested, but the animation has {frames} frames (0 … {})", frames.saturating_sub(1))]
     Frame { file: String, frame: usize, frames: usize },
-    #[error("image size {width}×{height} is out of range (1 … 8192 each{})", if *compare { ", at least 3 wide for --compare" } else { "" })]
+    #[error("image size {width}×{height} is out of range (1 … {MAX_SIDE} each{})", if *compare { ", at least 3 wide for --compare" } else { "" })]
     Size { width: u32, height: u32, compare: bool },
     #[error("{file}: {found} vertices, but {reference} has {expected}")]
     VertexCount { file: String, found: usize, reference: String, expected: usize },
@@ -129,11 +131,14 @@ pub fn draw(img: &mut RgbImage, x0: u32, cam: &Camera, frame: &[f32], triangles:
         Coloring::Error { errors, .. } if errors.len() != v => return Err(RenderError::Shape { what: "vertex errors", found: errors.len(), expected: v }),
         _ => {}
     }
+    if x0 as u64 + cam.width as u64 > img.width() as u64 || cam.height > img.height() {
+        return Err(RenderError::Shape { what: "image columns for the panel", found: img.width() as usize, expected: x0 as usize + cam.width as usize });
+    }
     let (w, h) = (cam.width as usize, cam.height as usize);
     let mut depth = vec![f64::NEG_INFINITY; w * h];
     // Per pixel: the label of the nearest vertex of the visible triangle (for the borders).
     let mut label = vec![u32::MAX; w * h];
-    let mut color = vec![[0.0f64; 3]; w * h];
+    let mut color = vec![[0u8; 3]; w * h];
     let colour_of = |i: usize| -> [f64; 3] {
         match coloring {
             Coloring::Plain => PLAIN,
@@ -188,7 +193,7 @@ pub fn draw(img: &mut RgbImage, x0: u32, cam: &Camera, frame: &[f32], triangles:
                 depth[k] = z;
                 let nearest = if b[0] >= b[1] && b[0] >= b[2] { 0 } else if b[1] >= b[2] { 1 } else { 2 };
                 label[k] = labels[nearest];
-                color[k] = [0, 1, 2].map(|c| shade * (b[0] * cols[0][c] + b[1] * cols[1][c] + b[2] * cols[2][c]));
+                color[k] = [0, 1, 2].map(|c| (shade * (b[0] * cols[0][c] + b[1] * cols[1][c] + b[2] * cols[2][c])).round().clamp(0.0, 255.0) as u8);
             }
         }
     }
@@ -203,8 +208,7 @@ pub fn draw(img: &mut RgbImage, x0: u32, cam: &Camera, frame: &[f32], triangles:
             // shows another cluster.
             let differs = |kk: usize| label[kk] != u32::MAX && label[kk] != label[k];
             let border = matches!(coloring, Coloring::Clusters(_)) && ((x + 1 < w && differs(k + 1)) || (y + 1 < h && differs(k + w)));
-            let c = if border { BORDER } else { color[k] };
-            img.put_pixel(x0 + x as u32, y as u32, Rgb(c.map(|x| x.round().clamp(0.0, 255.0) as u8)));
+            img.put_pixel(x0 + x as u32, y as u32, Rgb(if border { BORDER } else { color[k] }));
         }
     }
     Ok(())
@@ -311,7 +315,7 @@ fn vertex_errors(positions: &[f32], reference: &[f32]) -> Vec<f64> {
 /// Renders as the request says.
 pub fn render_file(req: &RenderRequest) -> Result<RgbImage, RenderError> {
     let panels = if req.compare { 3 } else { 1 };
-    if req.width < panels || req.height == 0 || req.width > 8192 || req.height > 8192 {
+    if req.width < panels || req.height == 0 || req.width > MAX_SIDE || req.height > MAX_SIDE {
         return Err(RenderError::Size { width: req.width, height: req.height, compare: req.compare });
     }
     let input = name(&req.input);

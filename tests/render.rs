@@ -106,6 +106,7 @@ fn bad_sizes_and_missing_references_are_errors() {
     let dir = support::tempdir();
     let input = compressed(dir.path());
     assert!(matches!(render::render_file(&request(&input, 0, 0, 100)), Err(RenderError::Size { .. })));
+    assert!(matches!(render::render_file(&request(&input, 0, 100, render::MAX_SIDE + 1)), Err(RenderError::Size { .. })));
     let mut req = request(&input, 0, 2, 100);
     req.compare = true;
     req.reference = Some(sample());
@@ -166,6 +167,8 @@ fn a_triangle_fills_half_of_its_fitted_box() {
     // The right angle sits at the lower left: front view, y up.
     assert_ne!(*img.get_pixel(15, 185), BACKGROUND);
     assert_eq!(*img.get_pixel(185, 15), BACKGROUND);
+    // A panel wider than the image is refused, not drawn out of bounds.
+    assert!(matches!(render::draw(&mut img, 50, &cam, &frame, &[[0, 1, 2]], &Coloring::Plain), Err(RenderError::Shape { .. })));
     // Labels must match the vertex count.
     assert!(matches!(render::draw(&mut img, 0, &cam, &frame, &[[0, 1, 2]], &Coloring::Clusters(&[0, 1])), Err(RenderError::Shape { .. })));
 }
