@@ -15,6 +15,7 @@ pub mod deblock;
 pub mod gltf;
 pub mod metrics;
 pub mod pipeline;
+pub mod render;
 pub mod samples;
 pub mod seq;
 
