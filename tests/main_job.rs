@@ -337,6 +337,12 @@ fn synthetic_document() -> Document {
     let i1 = b.indices(&idx1);
     let p2 = b.floats(&pos2[..v2 * 3], "VEC3", 3, true);
     let i2 = b.indices(&idx2);
+    // A sparse accessor (no bufferView of its own): two of the static mesh's 9 UVs set.
+    let sparse_idx = b.view(&[2u32, 7].iter().flat_map(|i| i.to_le_bytes()).collect::<Vec<u8>>(), None);
+    let sparse_val = b.view(&[0.25f32, 0.5, 0.75, 1.0].iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>(), None);
+    b.accessors.push(json!({"componentType": 5126, "count": v2, "type": "VEC2",
+        "sparse": {"count": 2, "indices": {"bufferView": sparse_idx, "componentType": 5125}, "values": {"bufferView": sparse_val}}}));
+    let uv2 = b.accessors.len() - 1;
     let times: Vec<f32> = (0..FRAMES).map(|f| f as f32 / 30.0).collect();
     let time_acc = b.floats(&times, "SCALAR", 1, true);
     let mut weights = vec![0f32; FRAMES * (FRAMES - 1)];
@@ -349,15 +355,17 @@ fn synthetic_document() -> Document {
     let targets = |t: &[usize]| t.iter().map(|&a| json!({"POSITION": a})).collect::<Vec<_>>();
     let json = json!({
         "asset": {"version": "2.0", "generator": "coddyac main_job test", "extras": {"note": "asset extras"}},
-        "extensionsUsed": ["EXT_test_unknown"],
+        "extensionsUsed": ["EXT_test_unknown", "KHR_lights_punctual"],
+        "extensions": {"KHR_lights_punctual": {"lights": [{"type": "point", "color": [1.0, 0.9, 0.8], "intensity": 3.0, "name": "lamp"}]}},
         "extras": {"root": [1, 2, 3]},
         "scene": 0,
-        "scenes": [{"name": "scene", "nodes": [0, 1, 2], "extras": {"s": true}}],
+        "scenes": [{"name": "scene", "nodes": [0, 1, 2, 3], "extras": {"s": true}}, {"name": "second", "nodes": [1]}],
         "nodes": [
             {"name": "animated", "mesh": 0, "translation": [0.0, 1.0, 0.0], "extras": {"tag": "a"},
              "extensions": {"EXT_test_unknown": {"payload": {"k": [1, 2]}}}},
             {"name": "static", "mesh": 1, "scale": [2.0, 2.0, 2.0]},
-            {"name": "camera", "camera": 0, "translation": [0.0, 0.0, 5.0]}
+            {"name": "camera", "camera": 0, "translation": [0.0, 0.0, 5.0]},
+            {"name": "light", "translation": [1.0, 3.0, 1.0], "extensions": {"KHR_lights_punctual": {"light": 0}}}
         ],
         "cameras": [{"type": "perspective", "perspective": {"yfov": 0.8, "znear": 0.1, "zfar": 100.0}, "name": "cam"}],
         "meshes": [
@@ -366,7 +374,7 @@ fn synthetic_document() -> Document {
                  "extras": {"prim": 0}},
                 {"attributes": {"POSITION": p1}, "indices": i1, "material": 1, "mode": 4, "targets": targets(&t1)}
             ]},
-            {"name": "still", "primitives": [{"attributes": {"POSITION": p2}, "indices": i2, "material": 1}]}
+            {"name": "still", "primitives": [{"attributes": {"POSITION": p2, "TEXCOORD_0": uv2}, "indices": i2, "material": 1}]}
         ],
         "materials": [
             {"name": "textured", "pbrMetallicRoughness": {"baseColorTexture": {"index": 0}, "metallicFactor": 0.0}, "doubleSided": true},
@@ -438,7 +446,7 @@ fn synthetic_document_keeps_everything() {
     })] {
         let (a, b) = (&src.json, &doc.json);
         // Untouched top-level parts: equal as JSON.
-        for key in ["asset", "extras", "scene", "scenes", "nodes", "cameras", "materials", "textures", "samplers"] {
+        for key in ["asset", "extensions", "extras", "scene", "scenes", "nodes", "cameras", "materials", "textures", "samplers"] {
             assert_eq!(a[key], b[key], "{stage}: `{key}` changed");
         }
         // Intended differences, listed:
@@ -451,7 +459,7 @@ fn synthetic_document_keeps_everything() {
         // - extensionsUsed gains our extension, and extensionsRequired holds it, in the
         //   compressed file only.
         let used: Vec<&Value> = b["extensionsUsed"].as_array().unwrap().iter().filter(|e| *e != EXTENSION).collect();
-        assert_eq!(used, vec![&json!("EXT_test_unknown")], "{stage}: extensionsUsed");
+        assert_eq!(used, vec![&json!("EXT_test_unknown"), &json!("KHR_lights_punctual")], "{stage}: extensionsUsed");
         if stage == "decoded" {
             assert!(b.get("extensionsRequired").is_none(), "decoded: extensionsRequired left: {}", b["extensionsRequired"]);
             assert!(!b["extensionsUsed"].as_array().unwrap().iter().any(|e| e == EXTENSION), "decoded: our extension still used");
@@ -477,6 +485,14 @@ fn synthetic_document_keeps_everything() {
         assert_eq!(a["meshes"][1]["name"], b["meshes"][1]["name"]);
         let still = |d: &Document, j: &Value| accessor_values(d, j["meshes"][1]["primitives"][0]["attributes"]["POSITION"].as_u64().unwrap() as usize);
         assert!(same_bits(&still(&src, a), &still(&doc, b)), "{stage}: static mesh positions");
+        // The sparse accessor keeps its values (and stays sparse: no bufferView of its own).
+        let uv2 = |d: &Document, j: &Value| {
+            let i = j["meshes"][1]["primitives"][0]["attributes"]["TEXCOORD_0"].as_u64().unwrap() as usize;
+            (accessor_values(d, i), j["accessors"][i].get("bufferView").is_none() && j["accessors"][i]["sparse"]["count"] == 2)
+        };
+        let (uv_a, uv_b) = (uv2(&src, a), uv2(&doc, b));
+        assert!(same_bits(&uv_a.0, &uv_b.0) && uv_b.1, "{stage}: sparse accessor");
+        assert_eq!(uv_a.0[4..6], [0.25, 0.5], "{stage}: sparse values applied");
         let (aa, ab) = (&a["animations"][0], &b["animations"][0]);
         assert_eq!(aa["name"], ab["name"], "{stage}: animation name");
         assert_eq!(aa["channels"][0]["target"], ab["channels"][0]["target"], "{stage}: channel target");
