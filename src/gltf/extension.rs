@@ -317,7 +317,8 @@ pub fn streams(doc: &Document) -> Result<Vec<StreamRef>, GltfError> {
 }
 
 fn fill_floats(doc: &mut Document, accessor: usize, values: &[f32], target: Option<u32>, with_min_max: bool, path: &str) -> Result<(), GltfError> {
-    let a = &doc.list("accessors")[accessor];
+    let n = doc.list("accessors").len();
+    let a = doc.list("accessors").get(accessor).ok_or_else(|| doc.err(path, format!("accessor {accessor} out of range ({n} accessors)")))?;
     if a.get("componentType").and_then(Value::as_u64) != Some(FLOAT) {
         return Err(doc.err(format!("accessors[{accessor}]"), format!("{path}: the decoder fills FLOAT accessors only")));
     }
@@ -401,7 +402,11 @@ pub fn fill(doc: &mut Document, decoded: &[(StreamRef, Animation)]) -> Result<()
         };
         if let Some(ind) = ext_indices.or_else(|| index(&prim, "/indices")) {
             let a = &list[0].1;
-            let acc = doc.list("accessors")[ind].clone();
+            let acc = doc
+                .list("accessors")
+                .get(ind)
+                .cloned()
+                .ok_or_else(|| doc.err(format!("{path}.indices"), format!("accessor {ind} out of range")))?;
             let n = acc.get("count").and_then(Value::as_u64).unwrap_or(0) as usize;
             if n != 3 * a.triangles.len() {
                 return Err(doc.err(format!("accessors[{ind}]"), format!("indices count {n}, the stream decodes {} triangles", a.triangles.len())));
