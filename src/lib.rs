@@ -6,6 +6,15 @@
 //! frames and cluster labels → [`deblock`] → glTF.
 //!
 //! See ARCHITECTURE.md for a map of the code and its invariants.
+//!
+//! ```
+//! use coddyac::codec::{self, Params};
+//! let anim = coddyac::samples::generate("bending_tube").unwrap();
+//! let stream = codec::encode(&anim, &Params::default()).unwrap();
+//! let decoded = codec::decode(&stream).unwrap();
+//! assert_eq!(decoded.animation.frame_count, anim.frame_count);
+//! assert!(coddyac::metrics::kg(&anim, &decoded.animation).unwrap() < 1.0);
+//! ```
 #![forbid(unsafe_code)]
 
 pub mod animation;
