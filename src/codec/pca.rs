@@ -42,7 +42,7 @@ pub fn cluster_pca(rows: &[f32], dim: usize, edge_length: f64, threshold: f64, m
     let coefficients = product(&s, &vectors, false); // n × M
     let mut chosen = 0;
     for j in 0..vectors.ncols() {
-        if values[j] <= 1e-18 * values[0].max(1e-300) {
+        if values[j] <= RANK_TOLERANCE * values[0].max(1e-300) {
             break;
         }
         let y = coefficients.column(j);
@@ -64,6 +64,9 @@ pub fn cluster_pca(rows: &[f32], dim: usize, edge_length: f64, threshold: f64, m
     ClusterPca { mean, basis, coefficient_rms, error }
 }
 
+/// Eigenvalues below this fraction of the largest are taken as zero (beyond the rank).
+const RANK_TOLERANCE: f64 = 1e-12;
+
 /// The top `m` eigenpairs of SᵀS (D × D), computed from whichever of SᵀS and SSᵀ is smaller.
 fn principal_directions(s: &DMatrix<f64>, m: usize) -> (Vec<f64>, DMatrix<f64>) {
     let (n, dim) = s.shape();
@@ -80,15 +83,22 @@ fn principal_directions(s: &DMatrix<f64>, m: usize) -> (Vec<f64>, DMatrix<f64>) 
         let order = descending(&eig.eigenvalues);
         let mut vals = Vec::new();
         let mut cols: Vec<DVector<f64>> = Vec::new();
+        let top = order.first().map_or(0.0, |&i| eig.eigenvalues[i]);
         for &i in order.iter().take(m) {
             let lambda = eig.eigenvalues[i];
-            if lambda <= 0.0 {
+            // Beyond the rank, eigenvalues are rounding noise and Sᵀu points anywhere.
+            if lambda <= RANK_TOLERANCE * top.max(1e-300) {
                 break;
             }
             let u = eig.eigenvectors.column(i);
-            let v = DVector::from_fn(dim, |d, _| (0..n).fold(0.0, |acc, r| acc + s[(r, d)] * u[r]));
+            let mut v = DVector::from_fn(dim, |d, _| (0..n).fold(0.0, |acc, r| acc + s[(r, d)] * u[r]));
+            // Re-orthogonalise against the vectors already taken (rounding in Sᵀu).
+            for c in &cols {
+                let dot = c.dot(&v);
+                v -= c * dot;
+            }
             let norm = v.norm();
-            if norm == 0.0 {
+            if !(norm > 0.0) {
                 break;
             }
             vals.push(lambda);
