@@ -3,7 +3,7 @@
 //! Exit codes: 0 success, 1 bad input or a failed job, 2 usage error.
 
 use clap::{Parser, Subcommand, ValueEnum};
-use coddyac::codec::{Params, Quality};
+use coddyac::codec::{rate, Params, Quality};
 use coddyac::deblock::DeblockParams;
 use coddyac::gltf::{Document, ReadOptions};
 use coddyac::metrics::{StedContext, StedParams};
@@ -130,6 +130,19 @@ enum Command {
         /// Longest segment in frames.
         #[arg(long)]
         segment_frames: Option<usize>,
+        /// Rate control: the lowest STED (after the decoder's deblocking) whose stream bpfv
+        /// is at most this. Searches the PCA error, bits and cluster count itself.
+        #[arg(long, group = "target", conflicts_with_all = ["quality", "error", "feature_bits", "basis_bits"])]
+        target_bpfv: Option<f64>,
+        /// Rate control: the smallest stream whose STED (after deblocking) is at most this.
+        #[arg(long, group = "target", conflicts_with_all = ["quality", "error", "feature_bits", "basis_bits"])]
+        target_sted: Option<f64>,
+        /// Rate control: the smallest stream whose KG error is at most this.
+        #[arg(long, group = "target", conflicts_with_all = ["quality", "error", "feature_bits", "basis_bits"])]
+        target_kg: Option<f64>,
+        /// KG bound kept by --target-bpfv and --target-sted (default 1; `inf` for none).
+        #[arg(long, requires = "target")]
+        max_kg: Option<f64>,
         /// Keep the uncompressed frames in the file too, so that loaders without the
         /// extension still play it (the extension is then optional: extensionsUsed only).
         #[arg(long)]
@@ -306,6 +319,12 @@ fn print_items(file: &str, out_bytes: u64, reports: &[ItemReport]) {
             "    deblocked: paper KG {:.4} STED {:.5}  smoothed KG {:.4} STED {:.5}{signalled}",
             r.deblocked.kg, r.deblocked.sted, r.smoothed.kg, r.smoothed.sted
         );
+        if let Some(rc) = &r.rate {
+            println!("    rate control ({} trials, {:.2}s): chose {}", rc.trials.len(), rc.seconds, rc.reason);
+            let front: Vec<String> =
+                rc.frontier.iter().map(|&i| &rc.trials[i]).map(|t| format!("{:.3} bpfv/STED {:.4}/KG {:.3}", t.bpfv, t.sted, t.kg)).collect();
+            println!("    frontier of the trials: {}", front.join(", "));
+        }
     }
     if vf > 0 {
         println!("  file {out_bytes} B = {:.4} bpfv", out_bytes as f64 * 8.0 / vf as f64);
@@ -375,7 +394,24 @@ fn run(command: Command) -> Result<()> {
             }
             Ok(())
         }
-        Command::Encode { inputs, output, quality, error, clusters, feature_bits, basis_bits, segment_frames, fallback, read, report, json } => {
+        Command::Encode {
+            inputs,
+            output,
+            quality,
+            error,
+            clusters,
+            feature_bits,
+            basis_bits,
+            segment_frames,
+            target_bpfv,
+            target_sted,
+            target_kg,
+            max_kg,
+            fallback,
+            read,
+            report,
+            json,
+        } => {
             let mut params = params_of(quality);
             if let Some(x) = error {
                 params.pca_error = x;
@@ -392,6 +428,25 @@ fn run(command: Command) -> Result<()> {
             if let Some(x) = segment_frames {
                 params.segment_frames = x;
             }
+            let target = match (target_bpfv, target_sted, target_kg) {
+                (Some(b), _, _) => Some(rate::Target::Bpfv(b)),
+                (_, Some(s), _) => Some(rate::Target::Sted(s)),
+                (_, _, Some(g)) => Some(rate::Target::Kg(g)),
+                _ => None,
+            };
+            let settings = match target {
+                None => pipeline::Settings::Fixed(params.clone()),
+                Some(target) => pipeline::Settings::Target(rate::RateOptions {
+                    target,
+                    max_kg: match max_kg {
+                        Some(m) if m.is_infinite() && m > 0.0 => None,
+                        Some(m) => Some(m),
+                        None => Some(rate::DEFAULT_MAX_KG),
+                    },
+                    base: params.clone(),
+                    fixed_clusters: clusters.is_some(),
+                }),
+            };
             let many = inputs.len() > 1 || output.is_dir();
             if many {
                 std::fs::create_dir_all(&output).map_err(|e| format!("{}: {e}", output.display()))?;
@@ -409,7 +464,7 @@ fn run(command: Command) -> Result<()> {
                     };
                     let r = (|| {
                         let l = pipeline::load(input, &opts).map_err(|e| e.to_string())?;
-                        let (doc, reports) = pipeline::encode_with(&l, &params, &input.display().to_string(), fallback).map_err(|e| e.to_string())?;
+                        let (doc, reports) = pipeline::encode_settings(&l, &settings, &input.display().to_string(), fallback).map_err(|e| e.to_string())?;
                         save(&doc, &out, &[input])?;
                         let size = std::fs::metadata(&out).map(|m| m.len()).unwrap_or(0);
                         Ok((out, size, reports))
@@ -427,7 +482,15 @@ fn run(command: Command) -> Result<()> {
                         if !json {
                             print_items(&format!("{} -> {}", input.display(), out.display()), *size, reports);
                         }
-                        all.push(json!({"input": input, "output": out, "bytes": size, "params": params, "items": reports}));
+                        let settings = match &target {
+                            None => json!({"params": params}),
+                            Some(t) => json!({"target": t}),
+                        };
+                        let mut entry = json!({"input": input, "output": out, "bytes": size, "items": reports});
+                        if let (Some(e), Some(s)) = (entry.as_object_mut(), settings.as_object()) {
+                            e.extend(s.clone());
+                        }
+                        all.push(entry);
                     }
                     Err(e) => {
                         failed += 1;

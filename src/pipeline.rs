@@ -3,7 +3,7 @@
 //! thin shell over these.
 
 use crate::animation::Animation;
-use crate::codec::{self, CodecError, Params, SectionSizes};
+use crate::codec::{self, rate, CodecError, Params, SectionSizes};
 use crate::deblock::{DeblockError, DeblockParams};
 use crate::gltf::{self, extension, AnimationRef, Document, GltfError, Layout, ReadOptions};
 use crate::metrics::{self, MetricsError, StedContext, StedParams};
@@ -26,6 +26,8 @@ pub enum Error {
     Metrics { file: String, source: MetricsError },
     #[error("{file}: deblocking: {source}")]
     Deblock { file: String, source: DeblockError },
+    #[error("{file}: rate control: {source}")]
+    Rate { file: String, source: rate::RateError },
     #[error("{0}")]
     Input(String),
 }
@@ -127,7 +129,7 @@ pub use crate::codec::DeblockMode;
 /// Deblocks decoded frames in place as `mode` says; `None` picks the signalled
 /// deblocking where the stream has flags and the paper's otherwise.
 pub fn deblock_decoded(d: &mut codec::Decoded, mode: Option<DeblockMode>, params: &DeblockParams, file: &str) -> Result<DeblockMode, Error> {
-    let mode = mode.unwrap_or(if d.signalling.is_some() { DeblockMode::Signalled } else { DeblockMode::Paper });
+    let mode = mode.unwrap_or_else(|| codec::signal::default_mode(d));
     d.deblock(mode, params).map_err(|source| Error::Deblock { file: file.to_string(), source })?;
     Ok(mode)
 }
@@ -184,6 +186,34 @@ pub struct ItemReport {
     pub smoothed: Quality,
     pub encode_seconds: f64,
     pub decode_seconds: f64,
+    /// The encoder settings of this item's stream.
+    pub params: Params,
+    /// How rate control chose them, when it did.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rate: Option<RateReport>,
+}
+
+/// What rate control tried for one item and why it chose what it chose.
+#[derive(Clone, Debug, Serialize)]
+pub struct RateReport {
+    pub target: rate::Target,
+    pub max_kg: Option<f64>,
+    pub trials: Vec<rate::Trial>,
+    /// Index into `trials`.
+    pub chosen: usize,
+    /// Indices into `trials`, by size.
+    pub frontier: Vec<usize>,
+    pub reason: String,
+    pub seconds: f64,
+}
+
+/// How to pick the encoder settings of each item.
+#[derive(Clone, Debug)]
+pub enum Settings {
+    /// These, for every item.
+    Fixed(Params),
+    /// Rate control, item by item.
+    Target(rate::RateOptions),
 }
 
 /// Encodes every item of `loaded` into a compressed document.
@@ -194,6 +224,11 @@ pub fn encode(loaded: &Loaded, params: &Params, file: &str) -> Result<(Document,
 /// [`encode`]; with `fallback` the uncompressed per-frame data stays in the file beside the
 /// streams, and the extension is optional (`extensionsUsed` only).
 pub fn encode_with(loaded: &Loaded, params: &Params, file: &str, fallback: bool) -> Result<(Document, Vec<ItemReport>), Error> {
+    encode_settings(loaded, &Settings::Fixed(params.clone()), file, fallback)
+}
+
+/// [`encode_with`] with the settings fixed or found by rate control.
+pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallback: bool) -> Result<(Document, Vec<ItemReport>), Error> {
     let mut doc = to_per_frame(loaded)?;
     let slots = extension::locate(&doc, &loaded.items)?;
     let cerr = |source| Error::Codec { file: file.to_string(), source };
@@ -201,6 +236,8 @@ pub fn encode_with(loaded: &Loaded, params: &Params, file: &str, fallback: bool)
     /// The decoded frames of one item under each deblocking mode.
     struct Coded {
         encoded: codec::Encoded,
+        params: Params,
+        rate: Option<RateReport>,
         /// Off, Paper, Smoothed, Signalled (when the stream has flags), and the default.
         variants: Vec<(Option<DeblockMode>, Animation)>,
         flagged_frames: Option<usize>,
@@ -211,7 +248,22 @@ pub fn encode_with(loaded: &Loaded, params: &Params, file: &str, fallback: bool)
     let mut coded = Vec::with_capacity(loaded.items.len());
     for (_, a) in &loaded.items {
         let t = Instant::now();
-        let e = codec::encode_with_report(a, params).map_err(cerr)?;
+        let (e, params, rate) = match settings {
+            Settings::Fixed(p) => (codec::encode_with_report(a, p).map_err(cerr)?, p.clone(), None),
+            Settings::Target(options) => {
+                let o = rate::search(a, options).map_err(|source| Error::Rate { file: file.to_string(), source })?;
+                let report = RateReport {
+                    target: options.target,
+                    max_kg: if matches!(options.target, rate::Target::Kg(_)) { None } else { options.max_kg },
+                    trials: o.trials,
+                    chosen: o.chosen,
+                    frontier: o.frontier,
+                    reason: o.reason,
+                    seconds: t.elapsed().as_secs_f64(),
+                };
+                (o.encoded, o.params, Some(report))
+            }
+        };
         let encode_seconds = t.elapsed().as_secs_f64();
         let t = Instant::now();
         let d = codec::decode(&e.bytes).map_err(cerr)?;
@@ -226,7 +278,7 @@ pub fn encode_with(loaded: &Loaded, params: &Params, file: &str, fallback: bool)
             deblock_decoded(&mut x, mode, &DeblockParams::default(), file)?;
             variants.push((mode, x.animation));
         }
-        coded.push(Coded { encoded: e, variants, flagged_frames, encode_seconds, decode_seconds });
+        coded.push(Coded { encoded: e, params, rate, variants, flagged_frames, encode_seconds, decode_seconds });
     }
     fn frames_of(c: &Coded, mode: Option<DeblockMode>) -> Option<&Animation> {
         c.variants.iter().find(|v| v.0 == mode).map(|v| &v.1)
@@ -267,6 +319,8 @@ pub fn encode_with(loaded: &Loaded, params: &Params, file: &str, fallback: bool)
             smoothed: quality(Some(DeblockMode::Smoothed))?.ok_or_else(missing)?,
             encode_seconds: c.encode_seconds,
             decode_seconds: c.decode_seconds,
+            params: c.params.clone(),
+            rate: c.rate.clone(),
         });
     }
     // The accessors' min/max describe what a decoder gives by default.

@@ -8,7 +8,7 @@ use super::error::CodecError;
 use super::features::{self, FeatureModels, SegmentGeometry};
 use super::layout;
 use super::params::Params;
-use super::pca::cluster_pca;
+use super::pca::{decompose, Decomposition};
 use super::stream::{put_f32, put_u32, tag, StreamWriter};
 use super::{segments, Header, SectionSizes};
 use crate::animation::Animation;
@@ -47,8 +47,32 @@ pub struct Encoded {
 
 /// Encodes an animation; the same input and parameters give the same bytes, whatever the thread count.
 pub fn encode(anim: &Animation, params: &Params) -> Result<Encoded, CodecError> {
-    anim.validate().map_err(|e| CodecError::invalid_input(e.to_string()))?;
     check_params(params)?;
+    let prepared = prepare(anim)?;
+    let analysis = prepared.analyse(params);
+    analysis.finish(params)
+}
+
+/// What the encoder derives from the animation alone (layout, connectivity, scale): the
+/// same for every parameter choice, so rate control computes it once.
+pub struct Prepared<'a> {
+    anim: &'a Animation,
+    welding: crate::animation::Welding,
+    connectivity_bytes: Vec<u8>,
+    conn: connectivity::Connectivity,
+    /// Input vertex whose trajectory each coded vertex takes.
+    source: Vec<usize>,
+    /// Coded vertices that carry geometry (not copies of another).
+    geometry_vertices: Vec<usize>,
+    diagonal: f64,
+    /// Equation 3's l: the mean edge length over all frames.
+    edge_length: f64,
+    parallelograms: Vec<Vec<[u32; 3]>>,
+}
+
+/// Checks the animation and codes its connectivity.
+pub fn prepare(anim: &Animation) -> Result<Prepared<'_>, CodecError> {
+    anim.validate().map_err(|e| CodecError::invalid_input(e.to_string()))?;
     let (v, f) = (anim.vertex_count, anim.frame_count);
     if v == 0 {
         return Err(CodecError::invalid_input("the animation has no vertices"));
@@ -56,8 +80,6 @@ pub fn encode(anim: &Animation, params: &Params) -> Result<Encoded, CodecError> 
     if v > super::MAX_VERTICES as usize || f > super::MAX_FRAMES as usize {
         return Err(CodecError::invalid_input(format!("{v} vertices × {f} frames exceed the stream limits")));
     }
-
-    // Layout and connectivity.
     let welding = anim.weld();
     let welded_triangles = welding.triangles(&anim.triangles);
     let mut enc = RangeEncoder::new();
@@ -65,183 +87,303 @@ pub fn encode(anim: &Animation, params: &Params) -> Result<Encoded, CodecError> 
     let conn = connectivity::encode(welding.welded_count(), &welded_triangles, true, &mut enc)
         .map(|e| e.connectivity)
         .map_err(|e| CodecError::invalid_input(format!("connectivity: {e}")))?;
-    let identity = welding.is_identity();
-    if !identity {
+    if !welding.is_identity() {
         layout::encode_corners(&mut enc, &welding.welded_of, &anim.triangles, &conn.input_triangles())
             .ok_or_else(|| CodecError::invalid_input("connectivity did not reproduce the input triangles"))?;
     }
     let connectivity_bytes = enc.finish();
     let coded = conn.coded_vertex_count();
-    let source_owned: Vec<usize> = conn.input_vertex.iter().map(|&w| welding.representative[w as usize] as usize).collect();
-    let source = &source_owned;
+    let source: Vec<usize> = conn.input_vertex.iter().map(|&w| welding.representative[w as usize] as usize).collect();
     let geometry_vertices: Vec<usize> =
         (0..coded).filter(|&k| !matches!(conn.predictors[k], Predictor::CopyOf(_))).collect();
-
-    // Scale: bounding-box diagonal and average edge length (equation 3's l).
     let diagonal = bounding_diagonal(anim);
-    let edge_length = average_edge_length(anim, &welded_triangles, &welding.welded_of, &welding.representative);
-    // The decoder reads the step as f32 and refuses zero: a tiny (or zero, all vertices at one
-    // point) diagonal must not underflow to 0 in f32.
-    let feature_step = (diagonal / (params.feature_bits as f64).exp2()).max(f32::MIN_POSITIVE as f64);
-    let feature_step = feature_step as f32 as f64;
-
-    // Clusters over whole trajectories (subsampled in time for long clips).
-    let stride = f.div_ceil(CLUSTERING_FRAMES).max(1);
-    let sampled: Vec<usize> = (0..f).step_by(stride).collect();
-    let dim = 3 * sampled.len();
-    let rows: Vec<f32> = geometry_vertices
-        .par_iter()
-        .flat_map_iter(|&k| sampled.iter().flat_map(move |&fr| anim.position(fr, source[k])))
-        .collect();
-    let clustering = kmeans_l1(&Trajectories { data: &rows, dim }, params.clusters.min(geometry_vertices.len()), KMEANS_ITERATIONS);
-    drop(rows);
-    let k = clustering.k.max(1);
-    let mut labels = vec![0u32; coded];
-    for (i, &gk) in geometry_vertices.iter().enumerate() {
-        labels[gk] = clustering.labels[i];
-    }
-    for kk in 0..coded {
-        labels[kk] = labels[features::root(&conn.predictors, kk)];
-    }
-    // STED weighs edge-length errors relative to each edge: clusters of short edges
-    // get a finer step, in proportion to their mean edge length. Never a coarser one, so
-    // the error bound that the feature bits promise holds for every cluster.
-    let exponents: Vec<i32> = cluster_edge_lengths(anim, &conn.triangles, &labels, source, k)
-        .iter()
-        .map(|&lc| if params.edge_adaptive_steps && lc > 0.0 { (4.0 * (lc / edge_length).log2()).round() as i32 } else { 0 })
-        .map(|e| e.clamp(-features::MAX_STEP_EXPONENT, 0))
-        .collect();
-    let steps = super::cluster_steps(feature_step, &exponents);
-    let mut enc = RangeEncoder::new();
-    features::encode_labels(&mut enc, &conn.predictors, &labels, k);
-    features::encode_step_exponents(&mut enc, &exponents);
-    let label_bytes = enc.finish();
-
-    // Per segment: PCA per cluster, basis coding, feature coding.
-    let mut members: Vec<Vec<usize>> = vec![Vec::new(); k];
-    for &gk in &geometry_vertices {
-        members[labels[gk] as usize].push(gk);
-    }
-    let mut basis_enc = RangeEncoder::new();
-    let mut basis_models = BasisModels::default();
-    let mut feature_enc = RangeEncoder::new();
-    let mut feature_models = FeatureModels::default();
-    let mut basis_sizes = Vec::new();
+    let edge_length = average_edge_length(anim, &welded_triangles, &welding.representative);
     let parallelograms = features::parallelograms(coded, &conn.triangles);
-    for range in segments(f, params.segment_frames) {
-        let dim = 3 * range.len();
-        let quantised: Option<Vec<QuantisedBasis>> = members
-            .par_iter()
-            .zip(steps.par_iter())
-            .map(|(m, &step)| {
-                let mean_step = step / (dim as f64).sqrt();
-                let rows: Vec<f32> = m.iter().flat_map(|&kk| range.clone().flat_map(move |fr| anim.position(fr, source[kk]))).collect();
-                let pca = cluster_pca(&rows, dim, edge_length, params.pca_error, params.max_basis);
-                basis::quantise(&pca, params.basis_bits, mean_step)
-            })
-            .collect();
-        let quantised = quantised.ok_or_else(|| {
-            CodecError::invalid_input("coordinates too far from the origin for this many feature bits: lower the feature bits")
-        })?;
-        basis_sizes.push(quantised.iter().map(|q| q.len()).collect());
-        for q in &quantised {
-            basis::encode(&mut basis_enc, &mut basis_models, q);
-        }
-        let bases: Vec<ClusterBasis> =
-            quantised.iter().zip(&steps).map(|(q, &step)| q.dequantise(step / (dim as f64).sqrt())).collect();
-        // Quantised feature vectors of every geometry vertex (in parallel), then coded in order.
-        let targets: Vec<Vec<i32>> = (0..coded)
-            .into_par_iter()
-            .map(|kk| {
-                if matches!(conn.predictors[kk], Predictor::CopyOf(_)) {
-                    return Vec::new();
-                }
-                let b = &bases[labels[kk] as usize];
-                let t: Vec<f64> = range.clone().flat_map(|fr| anim.position(fr, source[kk])).map(|x| x as f64).collect();
-                (0..b.projector.nrows())
-                    .map(|j| {
-                        let c: f64 = b.projector.row(j).iter().zip(t.iter().zip(&b.mean)).map(|(p, (x, m))| p * (x - m)).sum();
-                        features::quantise(c / steps[labels[kk] as usize])
-                    })
-                    .collect()
-            })
-            .collect();
-        let mut geometry = SegmentGeometry::new(&conn.predictors, &labels, &bases, &steps, &parallelograms);
-        for (kk, t) in targets.into_iter().enumerate() {
-            geometry.encode_vertex(&mut feature_enc, &mut feature_models, kk, t);
-        }
-    }
-    let basis_bytes = basis_enc.finish();
-    let feature_bytes = feature_enc.finish();
+    Ok(Prepared { anim, welding, connectivity_bytes, conn, source, geometry_vertices, diagonal, edge_length, parallelograms })
+}
 
-    let header = Header {
-        vertices: v as u32,
-        frames: f as u32,
-        clusters: k as u32,
-        segment_frames: params.segment_frames.min(f) as u32,
-        feature_step: feature_step as f32,
-    };
-    let mut head = Vec::new();
-    header.write(&mut head);
-    let mut times = Vec::new();
-    put_u32(&mut times, anim.times.len() as u32);
-    for &t in &anim.times {
-        put_f32(&mut times, t);
+/// The clusters and the PCA of each cluster and segment for one cluster count and
+/// segment length: the expensive half of encoding, shared by every choice of PCA error
+/// and quantisation bits.
+pub struct Analysis<'p, 'a> {
+    prepared: &'p Prepared<'a>,
+    /// The parameters the analysis depends on (see [`Analysis::serves`]).
+    clusters_asked: usize,
+    segment_frames: usize,
+    max_basis: usize,
+    edge_adaptive_steps: bool,
+    k: usize,
+    kmeans_iterations: usize,
+    labels: Vec<u32>,
+    /// Per-cluster step exponents e_c (δ_c = δ · 2^(e_c/4)).
+    exponents: Vec<i32>,
+    label_bytes: Vec<u8>,
+    members: Vec<Vec<usize>>,
+    /// Per segment, per cluster.
+    decompositions: Vec<Vec<Decomposition>>,
+}
+
+impl<'a> Prepared<'a> {
+    /// Bytes every stream of this animation spends whatever the parameters: container,
+    /// header, frame times and connectivity (with the vertex order).
+    pub fn fixed_bytes(&self) -> usize {
+        // Magic, version, section count; then a tag and a length per section.
+        const CONTAINER: usize = 4 + 2 + 2 + 6 * 8;
+        CONTAINER + 20 + 4 + 4 * self.anim.times.len() + self.connectivity_bytes.len()
     }
-    let sections = SectionSizes {
-        header: head.len(),
-        times: times.len(),
-        connectivity: connectivity_bytes.len(),
-        labels: label_bytes.len(),
-        basis: basis_bytes.len(),
-        features: feature_bytes.len(),
-        deblock: 0,
-    };
-    let mut w = StreamWriter::default();
-    w.section(tag::HEADER, head);
-    w.section(tag::TIMES, times);
-    w.section(tag::CONNECTIVITY, connectivity_bytes);
-    w.section(tag::LABELS, label_bytes);
-    w.section(tag::BASIS, basis_bytes);
-    w.section(tag::FEATURES, feature_bytes);
-    let mut bytes = w.finish();
-    let mut sections = sections;
-    let mut deblock_flags = None;
-    if params.signal_deblocking {
-        // Score deblocking on exactly what the decoder will see.
-        let decoded = super::decoder::decode(&bytes, &super::Limits::default())?;
-        if let Ok(ctx) = crate::metrics::StedContext::new(anim, &crate::metrics::StedParams::default()) {
-            // DBLK stores the threshold as f32: score with the value the decoder will read.
-            let mut dp = crate::deblock::DeblockParams::default();
-            dp.threshold = dp.threshold as f32 as f64;
-            let flags = super::signal::choose_flags(anim, &decoded, &dp, &ctx)
-                .map_err(|e| CodecError::invalid_input(format!("deblocking: {e}")))?;
-            let section = super::signal::write_section(&super::Signalling { params: dp, flags: flags.clone() });
-            sections.deblock = section.len();
-            // Sections are appended: rewrite the count byte and add DBLK at the end.
-            bytes[6] += 1;
-            bytes.extend_from_slice(&tag::DEBLOCK);
-            bytes.extend_from_slice(&(section.len() as u32).to_le_bytes());
-            bytes.extend_from_slice(&section);
-            deblock_flags = Some(flags);
+
+    /// Clusters the trajectories and decomposes every cluster and segment.
+    pub fn analyse(&self, params: &Params) -> Analysis<'_, 'a> {
+        let (anim, source, f) = (self.anim, &self.source, self.anim.frame_count);
+        let coded = self.conn.coded_vertex_count();
+        // Clusters over whole trajectories (subsampled in time for long clips).
+        let stride = f.div_ceil(CLUSTERING_FRAMES).max(1);
+        let sampled: Vec<usize> = (0..f).step_by(stride).collect();
+        let dim = 3 * sampled.len();
+        let rows: Vec<f32> = self
+            .geometry_vertices
+            .par_iter()
+            .flat_map_iter(|&k| sampled.iter().flat_map(move |&fr| anim.position(fr, source[k])))
+            .collect();
+        let clustering =
+            kmeans_l1(&Trajectories { data: &rows, dim }, params.clusters.min(self.geometry_vertices.len()), KMEANS_ITERATIONS);
+        drop(rows);
+        let k = clustering.k.max(1);
+        let mut labels = vec![0u32; coded];
+        for (i, &gk) in self.geometry_vertices.iter().enumerate() {
+            labels[gk] = clustering.labels[i];
+        }
+        for kk in 0..coded {
+            labels[kk] = labels[features::root(&self.conn.predictors, kk)];
+        }
+        // STED weighs edge-length errors relative to each edge: clusters of short edges
+        // get a finer step, in proportion to their mean edge length. Never a coarser one, so
+        // the error bound that the feature bits promise holds for every cluster.
+        let edge_length = self.edge_length;
+        let exponents: Vec<i32> = cluster_edge_lengths(anim, &self.conn.triangles, &labels, source, k)
+            .iter()
+            .map(|&lc| if params.edge_adaptive_steps && lc > 0.0 { (4.0 * (lc / edge_length).log2()).round() as i32 } else { 0 })
+            .map(|e| e.clamp(-features::MAX_STEP_EXPONENT, 0))
+            .collect();
+        let mut enc = RangeEncoder::new();
+        features::encode_labels(&mut enc, &self.conn.predictors, &labels, k);
+        features::encode_step_exponents(&mut enc, &exponents);
+        let label_bytes = enc.finish();
+        let mut members: Vec<Vec<usize>> = vec![Vec::new(); k];
+        for &gk in &self.geometry_vertices {
+            members[labels[gk] as usize].push(gk);
+        }
+        let decompositions = segments(f, params.segment_frames)
+            .map(|range| {
+                let dim = 3 * range.len();
+                members.par_iter().map(|m| decompose(&self.cluster_rows(m, range.clone()), dim, params.max_basis)).collect()
+            })
+            .collect();
+        Analysis {
+            prepared: self,
+            clusters_asked: params.clusters,
+            segment_frames: params.segment_frames,
+            max_basis: params.max_basis,
+            edge_adaptive_steps: params.edge_adaptive_steps,
+            k,
+            kmeans_iterations: clustering.iterations,
+            labels,
+            exponents,
+            label_bytes,
+            members,
+            decompositions,
         }
     }
-    let report = EncodeReport {
-        vertices: v,
-        frames: f,
-        triangles: anim.triangles.len(),
-        welded_vertices: welding.welded_count(),
-        coded_vertices: coded,
-        clusters: k,
-        kmeans_iterations: clustering.iterations,
-        basis_sizes,
-        feature_step,
-        average_edge_length: edge_length,
-        sections,
-        bytes: bytes.len(),
-        deblock_flags,
-    };
-    Ok(Encoded { bytes, report })
+
+    /// The trajectories of the coded vertices `m` over `range`, row-major.
+    fn cluster_rows(&self, m: &[usize], range: std::ops::Range<usize>) -> Vec<f32> {
+        m.iter().flat_map(|&kk| range.clone().flat_map(move |fr| self.anim.position(fr, self.source[kk]))).collect()
+    }
+}
+
+impl Analysis<'_, '_> {
+    /// Whether this analysis is the one `params` would compute (same clusters, segments,
+    /// basis bound and step rule); PCA error and quantisation bits may differ.
+    pub fn serves(&self, params: &Params) -> bool {
+        self.clusters_asked == params.clusters
+            && self.segment_frames == params.segment_frames
+            && self.max_basis == params.max_basis
+            && self.edge_adaptive_steps == params.edge_adaptive_steps
+    }
+
+    /// Clusters actually used.
+    pub fn clusters(&self) -> usize {
+        self.k
+    }
+
+    /// Quantises and codes everything with `params`' PCA error and bits: the same bytes as
+    /// [`encode`] with `params` (which [`Analysis::serves`] must accept).
+    pub fn finish(&self, params: &Params) -> Result<Encoded, CodecError> {
+        self.finish_with(params, None)
+    }
+
+    /// [`Analysis::finish`] with the STED context of the animation, when the caller has one
+    /// (it is costly, and the signalling needs it on every call).
+    pub fn finish_with(&self, params: &Params, sted_context: Option<&crate::metrics::StedContext>) -> Result<Encoded, CodecError> {
+        self.finish_decoded(params, sted_context).map(|(e, _)| e)
+    }
+
+    /// [`Analysis::finish_with`], also giving the decoded stream when the encoder had to
+    /// decode it anyway (to choose the deblocking flags): frames, labels and signalling as
+    /// `codec::decode` of the bytes gives them.
+    pub(crate) fn finish_decoded(
+        &self,
+        params: &Params,
+        sted_context: Option<&crate::metrics::StedContext>,
+    ) -> Result<(Encoded, Option<super::Decoded>), CodecError> {
+        check_params(params)?;
+        if !self.serves(params) {
+            return Err(CodecError::invalid_input("internal: the analysis was made for other clusters or segments"));
+        }
+        let p = self.prepared;
+        let (anim, source, conn) = (p.anim, &p.source, &p.conn);
+        let (v, f) = (anim.vertex_count, anim.frame_count);
+        let coded = conn.coded_vertex_count();
+        let (labels, k) = (&self.labels, self.k);
+        // The decoder reads the step as f32 and refuses zero: a tiny (or zero, all vertices at one
+        // point) diagonal must not underflow to 0 in f32.
+        let feature_step = (p.diagonal / (params.feature_bits as f64).exp2()).max(f32::MIN_POSITIVE as f64);
+        let feature_step = feature_step as f32 as f64;
+        let steps = super::cluster_steps(feature_step, &self.exponents);
+
+        // Per segment: PCA truncation per cluster, basis coding, feature coding.
+        let mut basis_enc = RangeEncoder::new();
+        let mut basis_models = BasisModels::default();
+        let mut feature_enc = RangeEncoder::new();
+        let mut feature_models = FeatureModels::default();
+        let mut basis_sizes = Vec::new();
+        for (range, decompositions) in segments(f, params.segment_frames).zip(&self.decompositions) {
+            let dim = 3 * range.len();
+            let quantised: Option<Vec<QuantisedBasis>> = self
+                .members
+                .par_iter()
+                .zip(steps.par_iter())
+                .zip(decompositions.par_iter())
+                .map(|((m, &step), dec)| {
+                    let mean_step = step / (dim as f64).sqrt();
+                    let pca = dec.truncate(&p.cluster_rows(m, range.clone()), p.edge_length, params.pca_error);
+                    basis::quantise(&pca, params.basis_bits, mean_step)
+                })
+                .collect();
+            let quantised = quantised.ok_or_else(|| {
+                CodecError::invalid_input("coordinates too far from the origin for this many feature bits: lower the feature bits")
+            })?;
+            basis_sizes.push(quantised.iter().map(|q| q.len()).collect());
+            for q in &quantised {
+                basis::encode(&mut basis_enc, &mut basis_models, q);
+            }
+            let bases: Vec<ClusterBasis> =
+                quantised.iter().zip(&steps).map(|(q, &step)| q.dequantise(step / (dim as f64).sqrt())).collect();
+            // Quantised feature vectors of every geometry vertex (in parallel), then coded in order.
+            let targets: Vec<Vec<i32>> = (0..coded)
+                .into_par_iter()
+                .map(|kk| {
+                    if matches!(conn.predictors[kk], Predictor::CopyOf(_)) {
+                        return Vec::new();
+                    }
+                    let b = &bases[labels[kk] as usize];
+                    let t: Vec<f64> = range.clone().flat_map(|fr| anim.position(fr, source[kk])).map(|x| x as f64).collect();
+                    (0..b.projector.nrows())
+                        .map(|j| {
+                            let c: f64 = b.projector.row(j).iter().zip(t.iter().zip(&b.mean)).map(|(p, (x, m))| p * (x - m)).sum();
+                            features::quantise(c / steps[labels[kk] as usize])
+                        })
+                        .collect()
+                })
+                .collect();
+            let mut geometry = SegmentGeometry::new(&conn.predictors, labels, &bases, &steps, &p.parallelograms);
+            for (kk, t) in targets.into_iter().enumerate() {
+                geometry.encode_vertex(&mut feature_enc, &mut feature_models, kk, t);
+            }
+        }
+        let basis_bytes = basis_enc.finish();
+        let feature_bytes = feature_enc.finish();
+
+        let header = Header {
+            vertices: v as u32,
+            frames: f as u32,
+            clusters: k as u32,
+            segment_frames: params.segment_frames.min(f) as u32,
+            feature_step: feature_step as f32,
+        };
+        let mut head = Vec::new();
+        header.write(&mut head);
+        let mut times = Vec::new();
+        put_u32(&mut times, anim.times.len() as u32);
+        for &t in &anim.times {
+            put_f32(&mut times, t);
+        }
+        let mut sections = SectionSizes {
+            header: head.len(),
+            times: times.len(),
+            connectivity: p.connectivity_bytes.len(),
+            labels: self.label_bytes.len(),
+            basis: basis_bytes.len(),
+            features: feature_bytes.len(),
+            deblock: 0,
+        };
+        let mut w = StreamWriter::default();
+        w.section(tag::HEADER, head);
+        w.section(tag::TIMES, times);
+        w.section(tag::CONNECTIVITY, p.connectivity_bytes.clone());
+        w.section(tag::LABELS, self.label_bytes.clone());
+        w.section(tag::BASIS, basis_bytes);
+        w.section(tag::FEATURES, feature_bytes);
+        let mut bytes = w.finish();
+        let mut deblock_flags = None;
+        let mut own_decoded = None;
+        if params.signal_deblocking {
+            // Score deblocking on exactly what the decoder will see.
+            let decoded = super::decoder::decode(&bytes, &super::Limits::default())?;
+            let own;
+            let ctx = match sted_context {
+                Some(c) => Some(c),
+                None => {
+                    own = crate::metrics::StedContext::new(anim, &crate::metrics::StedParams::default()).ok();
+                    own.as_ref()
+                }
+            };
+            if let Some(ctx) = ctx {
+                // DBLK stores the threshold as f32: score with the value the decoder will read.
+                let mut dp = crate::deblock::DeblockParams::default();
+                dp.threshold = dp.threshold as f32 as f64;
+                let flags = super::signal::choose_flags(anim, &decoded, &dp, ctx)
+                    .map_err(|e| CodecError::invalid_input(format!("deblocking: {e}")))?;
+                let section = super::signal::write_section(&super::Signalling { params: dp, flags: flags.clone() });
+                sections.deblock = section.len();
+                // Sections are appended: rewrite the count byte and add DBLK at the end.
+                bytes[6] += 1;
+                bytes.extend_from_slice(&tag::DEBLOCK);
+                bytes.extend_from_slice(&(section.len() as u32).to_le_bytes());
+                bytes.extend_from_slice(&section);
+                deblock_flags = Some(flags.clone());
+                let mut decoded = decoded;
+                decoded.signalling = Some(super::Signalling { params: dp, flags });
+                own_decoded = Some(decoded);
+            }
+        }
+        let report = EncodeReport {
+            vertices: v,
+            frames: f,
+            triangles: anim.triangles.len(),
+            welded_vertices: p.welding.welded_count(),
+            coded_vertices: coded,
+            clusters: k,
+            kmeans_iterations: self.kmeans_iterations,
+            basis_sizes,
+            feature_step,
+            average_edge_length: p.edge_length,
+            sections,
+            bytes: bytes.len(),
+            deblock_flags,
+        };
+        Ok((Encoded { bytes, report }, own_decoded))
+    }
 }
 
 fn check_params(p: &Params) -> Result<(), CodecError> {
@@ -298,7 +440,7 @@ fn bounding_diagonal(anim: &Animation) -> f64 {
 }
 
 /// Mean length of the unique edges of the welded mesh over all frames.
-fn average_edge_length(anim: &Animation, welded_triangles: &[[u32; 3]], _welded_of: &[u32], representative: &[u32]) -> f64 {
+fn average_edge_length(anim: &Animation, welded_triangles: &[[u32; 3]], representative: &[u32]) -> f64 {
     let mut edges: Vec<(u32, u32)> = welded_triangles
         .iter()
         .flat_map(|t| [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])])

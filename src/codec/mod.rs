@@ -18,10 +18,11 @@ pub mod features;
 pub mod layout;
 pub mod params;
 pub mod pca;
+pub mod rate;
 pub mod signal;
 pub mod stream;
 
-pub use encoder::{EncodeReport, Encoded};
+pub use encoder::{prepare, Analysis, EncodeReport, Encoded, Prepared};
 pub use error::{CodecError, ErrorKind};
 pub use params::{Params, Quality};
 pub use signal::{DeblockMode, Signalling};

@@ -20,6 +20,82 @@ pub struct ClusterPca {
 /// length l of the animation. Picks the smallest N ≤ `max_basis` whose equation-3 error
 /// is at most `threshold`.
 pub fn cluster_pca(rows: &[f32], dim: usize, edge_length: f64, threshold: f64, max_basis: usize) -> ClusterPca {
+    let mean = mean_trajectory(rows, dim);
+    let n = rows.len() / dim;
+    let limit = max_basis.min(dim).min(n.saturating_sub(1));
+    // Nothing to decompose when the mean alone is good enough (static parts).
+    let error = centred_error(rows, dim, &mean, edge_length);
+    if error <= threshold || limit == 0 {
+        return ClusterPca { mean, basis: DMatrix::zeros(dim, 0), coefficient_rms: Vec::new(), error };
+    }
+    decompose(rows, dim, max_basis).truncate(rows, edge_length, threshold)
+}
+
+/// The eigen-decomposition of one cluster's trajectories, before N is chosen: computed
+/// once and truncated for any number of thresholds (rate control tries many).
+pub struct Decomposition {
+    pub mean: Vec<f64>,
+    /// Eigenvalues, largest first, with their unit eigenvectors as the columns of `vectors`.
+    values: Vec<f64>,
+    vectors: DMatrix<f64>,
+    dim: usize,
+}
+
+/// The decomposition of `rows` (n × D row-major) into at most `max_basis` directions.
+pub fn decompose(rows: &[f32], dim: usize, max_basis: usize) -> Decomposition {
+    let mean = mean_trajectory(rows, dim);
+    let n = rows.len() / dim;
+    let limit = max_basis.min(dim).min(n.saturating_sub(1));
+    if limit == 0 {
+        return Decomposition { mean, values: Vec::new(), vectors: DMatrix::zeros(dim, 0), dim };
+    }
+    let s = centred(rows, dim, &mean);
+    let (values, vectors) = principal_directions(&s, limit);
+    Decomposition { mean, values, vectors, dim }
+}
+
+impl Decomposition {
+    /// The smallest basis whose equation-3 error on `rows` (the rows it was computed from)
+    /// is at most `threshold`.
+    pub fn truncate(&self, rows: &[f32], edge_length: f64, threshold: f64) -> ClusterPca {
+        let dim = self.dim;
+        let n = rows.len() / dim;
+        let mean = self.mean.clone();
+        let s = centred(rows, dim, &mean);
+        let scale = 1.0 / (edge_length.max(f64::MIN_POSITIVE) * (n * dim).max(1) as f64);
+        let err_of = |r: &DMatrix<f64>| r.iter().map(|x| x.abs()).sum::<f64>() * scale;
+        let mut error = err_of(&s);
+        if error <= threshold || self.values.is_empty() {
+            return ClusterPca { mean, basis: DMatrix::zeros(dim, 0), coefficient_rms: Vec::new(), error };
+        }
+        let mut residual = s.clone();
+        let mut chosen = 0;
+        let mut rms = Vec::new();
+        for j in 0..self.vectors.ncols() {
+            if self.values[j] <= RANK_TOLERANCE * self.values[0].max(1e-300) {
+                break;
+            }
+            let e = self.vectors.column(j);
+            let y = coefficients(&s, &e);
+            for d in 0..dim {
+                for i in 0..n {
+                    residual[(i, d)] -= y[i] * e[d];
+                }
+            }
+            // nalgebra's norm (as the single-threshold code had it), so both give the same bits.
+            rms.push((nalgebra::DVector::from_column_slice(&y).norm_squared() / n as f64).sqrt());
+            chosen = j + 1;
+            error = err_of(&residual);
+            if error <= threshold {
+                break;
+            }
+        }
+        let basis = self.vectors.columns(0, chosen).into_owned();
+        ClusterPca { mean, basis, coefficient_rms: rms, error }
+    }
+}
+
+fn mean_trajectory(rows: &[f32], dim: usize) -> Vec<f64> {
     let n = rows.len() / dim;
     let mut mean = vec![0f64; dim];
     for r in rows.chunks(dim) {
@@ -28,40 +104,40 @@ pub fn cluster_pca(rows: &[f32], dim: usize, edge_length: f64, threshold: f64, m
         }
     }
     mean.iter_mut().for_each(|m| *m /= n.max(1) as f64);
-    // S as an n × D matrix (one centred trajectory per row).
-    let s = DMatrix::from_fn(n, dim, |i, d| rows[i * dim + d] as f64 - mean[d]);
+    mean
+}
+
+/// S as an n × D matrix (one centred trajectory per row).
+fn centred(rows: &[f32], dim: usize, mean: &[f64]) -> DMatrix<f64> {
+    DMatrix::from_fn(rows.len() / dim, dim, |i, d| rows[i * dim + d] as f64 - mean[d])
+}
+
+/// Equation 3 with no basis vector: the error of the mean trajectory alone.
+fn centred_error(rows: &[f32], dim: usize, mean: &[f64], edge_length: f64) -> f64 {
+    let n = rows.len() / dim;
     let scale = 1.0 / (edge_length.max(f64::MIN_POSITIVE) * (n * dim).max(1) as f64);
-    let err_of = |r: &DMatrix<f64>| r.iter().map(|x| x.abs()).sum::<f64>() * scale;
-    let mut residual = s.clone();
-    let mut error = err_of(&residual);
-    let limit = max_basis.min(dim).min(n.saturating_sub(1));
-    if error <= threshold || limit == 0 {
-        return ClusterPca { mean, basis: DMatrix::zeros(dim, 0), coefficient_rms: Vec::new(), error };
-    }
-    let (values, vectors) = principal_directions(&s, limit);
-    let coefficients = product(&s, &vectors, false); // n × M
-    let mut chosen = 0;
-    for j in 0..vectors.ncols() {
-        if values[j] <= RANK_TOLERANCE * values[0].max(1e-300) {
-            break;
-        }
-        let y = coefficients.column(j);
-        let e = vectors.column(j);
-        for d in 0..dim {
-            for i in 0..n {
-                residual[(i, d)] -= y[i] * e[d];
-            }
-        }
-        chosen = j + 1;
-        error = err_of(&residual);
-        if error <= threshold {
-            break;
+    // Summed in the order of `err_of` over S (column-major), so both give the same value.
+    let mut sum = 0.0;
+    for d in 0..dim {
+        for i in 0..n {
+            sum += (rows[i * dim + d] as f64 - mean[d]).abs();
         }
     }
-    let basis = vectors.columns(0, chosen).into_owned();
-    let coefficient_rms =
-        (0..chosen).map(|j| (coefficients.column(j).norm_squared() / n as f64).sqrt()).collect();
-    ClusterPca { mean, basis, coefficient_rms, error }
+    sum * scale
+}
+
+/// S·e in the fixed summation order of [`product`] (over D, in order).
+fn coefficients(s: &DMatrix<f64>, e: &nalgebra::DVectorView<f64>) -> Vec<f64> {
+    let (n, dim) = s.shape();
+    let mut y = vec![0f64; n];
+    for k in 0..dim {
+        let x = e[k];
+        let sk = s.column(k);
+        for i in 0..n {
+            y[i] += sk[i] * x;
+        }
+    }
+    y
 }
 
 /// Eigenvalues below this fraction of the largest are taken as zero (beyond the rank).

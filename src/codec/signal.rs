@@ -73,6 +73,12 @@ fn unweld_frame(welded_frame: &[f32], welded_of: &[u32], out: &mut [f32]) {
     }
 }
 
+/// What a decoder does by default: the signalled deblocking where the stream has flags,
+/// the paper's on every frame otherwise.
+pub fn default_mode(d: &Decoded) -> DeblockMode {
+    if d.signalling.is_some() { DeblockMode::Signalled } else { DeblockMode::Paper }
+}
+
 /// Deblocks decoded frames in place as `mode` says. `Signalled` without flags in the
 /// stream leaves the frames as they are.
 pub fn deblock_decoded(d: &mut Decoded, mode: DeblockMode, paper: &DeblockParams) -> Result<(), DeblockError> {

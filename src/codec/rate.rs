@@ -1,0 +1,592 @@
+//! Rate control: the encoder settings that meet a target bpfv, STED or KG best.
+//!
+//! For a *shape* (clusters K, feature bits, basis bits) the PCA error threshold is the
+//! continuous knob: a larger one makes the stream smaller and the errors larger, so the
+//! best point of a shape sits where the target is just met, and a secant search on
+//! ln(error) against the log of the targeted measure finds it in a few encodes. The search
+//! first steps the feature bits from 11 until the target lies within the error's range,
+//! then refines the shape move by move (feature bits ± 1, K doubled or halved, basis bits
+//! ± 1), solving for the error again after each move and keeping a move when it does
+//! better. Clustering and PCA depend on K only ([`Analysis`]): a move of the bits and every
+//! step of the error redo only truncation, quantisation, coding and measurement.
+//!
+//! Every trial is measured as the decoder will show it: decoded, deblocked the decoder's
+//! default way ([`super::signal::default_mode`]), against the original.
+
+use super::encoder::{prepare, Analysis, Encoded, Prepared};
+use super::{CodecError, DeblockMode, Params};
+use crate::animation::Animation;
+use crate::deblock::DeblockParams;
+use crate::metrics::{self, MetricsError, StedContext, StedParams};
+use serde::Serialize;
+
+/// What to aim at.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[serde(tag = "kind", content = "value", rename_all = "lowercase")]
+pub enum Target {
+    /// The lowest STED whose stream bpfv is at most this.
+    Bpfv(f64),
+    /// The smallest stream whose STED is at most this.
+    Sted(f64),
+    /// The smallest stream whose KG error is at most this.
+    Kg(f64),
+}
+
+impl Target {
+    fn name(&self) -> &'static str {
+        match self {
+            Target::Bpfv(_) => "bpfv",
+            Target::Sted(_) => "STED",
+            Target::Kg(_) => "KG",
+        }
+    }
+
+    fn value(&self) -> f64 {
+        match *self {
+            Target::Bpfv(x) | Target::Sted(x) | Target::Kg(x) => x,
+        }
+    }
+}
+
+/// The search's inputs besides the animation.
+#[derive(Clone, Debug)]
+pub struct RateOptions {
+    pub target: Target,
+    /// KG bound that the bpfv and STED targets keep (STED is nearly blind to a smooth drift
+    /// of a whole cluster); `None` for none. Ignored by the KG target.
+    pub max_kg: Option<f64>,
+    /// Segment length, basis bound, step rule and signalling are taken from here; the
+    /// cluster count too when `fixed_clusters`, else it is the first shape's.
+    pub base: Params,
+    pub fixed_clusters: bool,
+}
+
+impl RateOptions {
+    pub fn new(target: Target) -> Self {
+        RateOptions { target, max_kg: Some(DEFAULT_MAX_KG), base: Params::default(), fixed_clusters: false }
+    }
+}
+
+/// The KG bound of the bpfv and STED targets unless the caller says otherwise.
+pub const DEFAULT_MAX_KG: f64 = 1.0;
+
+/// One encode the search measured.
+#[derive(Clone, Debug, Serialize)]
+pub struct Trial {
+    pub params: Params,
+    /// Which part of the search tried it (`"feature bits"` while the first shape's bits are
+    /// found, else the move).
+    pub stage: String,
+    pub bytes: usize,
+    pub bpfv: f64,
+    pub sted: f64,
+    pub kg: f64,
+    /// Meets the target and the KG bound.
+    pub feasible: bool,
+}
+
+/// What the search found.
+pub struct RateOutcome {
+    /// The chosen stream: the same bytes as `codec::encode` with `params`.
+    pub encoded: Encoded,
+    pub params: Params,
+    pub trials: Vec<Trial>,
+    /// Index of the chosen trial.
+    pub chosen: usize,
+    /// Indices of the trials on the rate–distortion frontier (no other trial within the KG
+    /// bound is both smaller and no worse in the targeted error), by size.
+    pub frontier: Vec<usize>,
+    /// Why the chosen trial was chosen, in one sentence.
+    pub reason: String,
+}
+
+/// Why the search failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RateError {
+    #[error(transparent)]
+    Codec(#[from] CodecError),
+    #[error("measuring a trial: {0}")]
+    Metrics(#[from] MetricsError),
+    #[error("target {what} {target} cannot be reached: {detail}")]
+    Unreachable {
+        what: &'static str,
+        target: f64,
+        /// The reachable value nearest the target, in the target's unit.
+        nearest: f64,
+        detail: String,
+    },
+    #[error("invalid target: {0}")]
+    InvalidTarget(String),
+}
+
+/// Range of the PCA error the search moves in (equation 3, in mean edge lengths).
+const ERROR_MIN: f64 = 1e-4;
+const ERROR_MAX: f64 = 2.0;
+/// Feature bits the search moves in.
+const BITS_MIN: i32 = 4;
+const BITS_MAX: i32 = 18;
+/// Steps along the PCA error for one shape at most.
+const ERROR_STEPS: usize = 4;
+/// A measure whose slope against the error falls under this fraction of the first guess
+/// is saturating (the other bits bound it): the error alone will not reach the target.
+const SATURATION: f64 = 0.35;
+/// The search's budget, in trials; a clustering and PCA for another cluster count costs
+/// [`ANALYSIS_COST`] trials (about its time against a trial's).
+const MAX_TRIALS: usize = 16;
+const ANALYSIS_COST: usize = 2;
+/// Close enough: the targeted measure within this fraction under the target.
+const TOLERANCE: f64 = 0.03;
+/// A move must win by this fraction to be kept (below it, trial noise decides).
+const MIN_GAIN: f64 = 0.003;
+/// Feasibility keeps this relative margin under an error target, so that the figures of
+/// the stored file (accessors re-rounded to float32) still meet it.
+const ERROR_MARGIN: f64 = 1e-4;
+/// First guesses of d ln(measure) / d ln(PCA error).
+const SLOPE_BPFV: f64 = -0.25;
+const SLOPE_ERROR: f64 = 0.45;
+
+/// Everything but the PCA error: the search solves for the error with these fixed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Shape {
+    clusters: usize,
+    feature_bits: i32,
+    /// Basis bits minus feature bits.
+    delta: i32,
+}
+
+impl Shape {
+    fn params(&self, pca_error: f64, base: &Params) -> Params {
+        Params {
+            pca_error,
+            clusters: self.clusters,
+            feature_bits: self.feature_bits as u8,
+            basis_bits: (self.feature_bits + self.delta).clamp(1, 24) as u8,
+            ..base.clone()
+        }
+    }
+}
+
+/// The PCA error that the quality presets pair with `feature_bits`, from which the search
+/// starts: halved with each extra bit.
+pub fn paired_error(feature_bits: u8) -> f64 {
+    0.02 * (11.0 - feature_bits as f64).exp2()
+}
+
+/// The figures of one encode as the decoder shows them.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Measured {
+    pub bpfv: f64,
+    pub sted: f64,
+    pub kg: f64,
+}
+
+/// Encodes with `params` (which `analysis` must serve) and measures the stream decoded and
+/// deblocked the decoder's default way, against `anim` (the animation `analysis` was made
+/// from; `context` its STED context).
+pub fn evaluate(analysis: &Analysis, anim: &Animation, context: &StedContext, params: &Params) -> Result<(Encoded, Measured), RateError> {
+    let (encoded, decoded) = analysis.finish_decoded(params, Some(context))?;
+    let mut d = match decoded {
+        Some(d) => d,
+        None => super::decode(&encoded.bytes)?,
+    };
+    let mode: DeblockMode = super::signal::default_mode(&d);
+    d.deblock(mode, &DeblockParams::default()).map_err(|e| CodecError::invalid_input(format!("deblocking: {e}")))?;
+    let sted = context.sted(&d.animation.positions)?.sted;
+    let kg = metrics::kg(anim, &d.animation)?;
+    let bpfv = metrics::bpfv(encoded.bytes.len(), anim.vertex_count, anim.frame_count);
+    Ok((encoded, Measured { bpfv, sted, kg }))
+}
+
+/// Finds the settings that meet `options.target` best.
+pub fn search(anim: &Animation, options: &RateOptions) -> Result<RateOutcome, RateError> {
+    let t = options.target.value();
+    if !t.is_finite() || t < 0.0 {
+        return Err(RateError::InvalidTarget(format!("{} {t} must be a finite number ≥ 0", options.target.name())));
+    }
+    if let Some(m) = options.max_kg {
+        if !(m.is_finite() && m > 0.0) {
+            return Err(RateError::InvalidTarget(format!("KG bound {m} must be a finite number > 0")));
+        }
+    }
+    let prepared = prepare(anim)?;
+    let context = StedContext::new(anim, &StedParams::default())?;
+    let mut s = Search { anim, options, prepared: &prepared, context: &context, analyses: Vec::new(), trials: Vec::new(), encoded: Vec::new(), solved: Vec::new(), slope: None };
+    s.run()
+}
+
+/// Which way a shape's feature bits should move when no PCA error meets the target.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Side {
+    NeedsFiner,
+    NeedsCoarser,
+    Unknown,
+}
+
+struct Search<'s, 'a> {
+    anim: &'a Animation,
+    options: &'s RateOptions,
+    prepared: &'s Prepared<'a>,
+    context: &'s StedContext,
+    analyses: Vec<Analysis<'s, 'a>>,
+    trials: Vec<Trial>,
+    encoded: Vec<Encoded>,
+    /// Shapes already solved for (a move back to one is not tried again).
+    solved: Vec<Shape>,
+    /// The last slope of ln(measure) against ln(error) measured.
+    slope: Option<f64>,
+}
+
+impl<'s, 'a> Search<'s, 'a> {
+    fn run(&mut self) -> Result<RateOutcome, RateError> {
+        let base = &self.options.base;
+        let mut shape = Shape { clusters: base.clusters, feature_bits: 11, delta: 0 };
+        let mut error = paired_error(11);
+        // First the feature bits: step them until the target lies inside the PCA error's
+        // range, solving for the error at each.
+        let mut best = None;
+        let mut tried_bits = Vec::new();
+        while best.is_none() && self.spent() < MAX_TRIALS {
+            tried_bits.push(shape.feature_bits);
+            let (found, side) = self.solve(shape, error, "feature bits")?;
+            if found.is_some() {
+                best = found;
+                break;
+            }
+            // Not reachable with these bits: finer bits for an error target, coarser for bpfv.
+            let step = match side {
+                Side::NeedsFiner => 1,
+                Side::NeedsCoarser => -1,
+                Side::Unknown => break,
+            };
+            let next = shape.feature_bits + step;
+            if !(BITS_MIN..=BITS_MAX).contains(&next) || tried_bits.contains(&next) {
+                break;
+            }
+            error = paired_error(next as u8);
+            shape.feature_bits = next;
+        }
+        if let Some(mut b) = best {
+            // Then the shape, move by move, each with the PCA error solved again; a kept
+            // move is tried again in the same direction, and the passes repeat while they gain.
+            let most = (super::MAX_CLUSTERS as usize).min(self.anim.vertex_count.max(1));
+            let fixed_clusters = self.options.fixed_clusters;
+            let moves: Vec<(&str, Box<dyn Fn(Shape) -> Option<Shape>>)> = vec![
+                ("feature bits +1", Box::new(|s: Shape| (s.feature_bits < BITS_MAX).then_some(Shape { feature_bits: s.feature_bits + 1, ..s }))),
+                ("feature bits −1", Box::new(|s: Shape| (s.feature_bits > BITS_MIN).then_some(Shape { feature_bits: s.feature_bits - 1, ..s }))),
+                ("clusters ×2", Box::new(move |s: Shape| (!fixed_clusters && s.clusters * 2 <= most).then_some(Shape { clusters: s.clusters * 2, ..s }))),
+                ("clusters ×0.5", Box::new(move |s: Shape| (!fixed_clusters && s.clusters >= 4).then_some(Shape { clusters: s.clusters / 2, ..s }))),
+                ("basis bits −1", Box::new(|s: Shape| (s.delta > -4).then_some(Shape { delta: s.delta - 1, ..s }))),
+                ("basis bits +1", Box::new(|s: Shape| (s.delta < 3).then_some(Shape { delta: s.delta + 1, ..s }))),
+            ];
+            let mut improved = true;
+            while improved && self.spent() < MAX_TRIALS {
+                improved = false;
+                for (name, step) in &moves {
+                    while let Some(candidate) = step(shape) {
+                        if self.spent() >= MAX_TRIALS || self.solved.contains(&candidate) {
+                            break;
+                        }
+                        // Warm start: one feature bit more or less pairs with twice or half the error.
+                        let e = self.trials[b].params.pca_error * ((candidate.feature_bits - shape.feature_bits) as f64).exp2();
+                        match self.solve(candidate, e, name)?.0 {
+                            Some(i) if self.better(i, b, MIN_GAIN) => {
+                                b = i;
+                                shape = candidate;
+                                improved = true;
+                            }
+                            _ => break,
+                        }
+                    }
+                }
+            }
+            best = Some(b);
+        }
+        let chosen = match best.or_else(|| self.best_feasible()) {
+            Some(i) => i,
+            None => return Err(self.unreachable()),
+        };
+        let frontier = self.frontier();
+        let reason = self.reason(chosen);
+        let params = self.trials[chosen].params.clone();
+        let encoded = self.encoded.swap_remove(chosen);
+        Ok(RateOutcome { encoded, params, trials: std::mem::take(&mut self.trials), chosen, frontier, reason })
+    }
+
+    /// Whether the trial meets the target and the KG bound.
+    fn feasible(&self, bpfv: f64, sted: f64, kg: f64) -> bool {
+        let kg_ok = |kg: f64| self.options.max_kg.map_or(true, |m| kg <= m);
+        match self.options.target {
+            Target::Bpfv(b) => bpfv <= b && kg_ok(kg),
+            Target::Sted(s) => sted <= s * (1.0 - ERROR_MARGIN) && kg_ok(kg),
+            Target::Kg(g) => kg <= g * (1.0 - ERROR_MARGIN),
+        }
+    }
+
+    /// How far a trial is from the boundary of the target, in ln units: ≤ 0 when the
+    /// target part is met. Rises with `q` for bpfv, falls for the error targets.
+    fn excess(&self, t: &Trial) -> f64 {
+        let ln = |x: f64, y: f64| (x.max(1e-300) / y.max(1e-300)).ln();
+        match self.options.target {
+            Target::Bpfv(b) => ln(t.bpfv, b),
+            Target::Sted(s) => {
+                let e = ln(t.sted, s * (1.0 - ERROR_MARGIN));
+                self.options.max_kg.map_or(e, |m| e.max(ln(t.kg, m)))
+            }
+            Target::Kg(g) => ln(t.kg, g * (1.0 - ERROR_MARGIN)),
+        }
+    }
+
+    /// `a` does better than `b` by more than `gain` (both feasible).
+    fn better(&self, a: usize, b: usize, gain: f64) -> bool {
+        let (x, y) = (&self.trials[a], &self.trials[b]);
+        match self.options.target {
+            Target::Bpfv(_) => x.sted < y.sted * (1.0 - gain),
+            Target::Sted(_) | Target::Kg(_) => (x.bytes as f64) < y.bytes as f64 * (1.0 - gain),
+        }
+    }
+
+    fn best_feasible(&self) -> Option<usize> {
+        let mut best: Option<usize> = None;
+        for i in (0..self.trials.len()).filter(|&i| self.trials[i].feasible) {
+            if best.map_or(true, |b| self.better(i, b, 0.0)) {
+                best = Some(i);
+            }
+        }
+        best
+    }
+
+    /// The budget spent: trials, and the analyses beyond the first.
+    fn spent(&self) -> usize {
+        self.trials.len() + ANALYSIS_COST * self.analyses.len().saturating_sub(1)
+    }
+
+    fn analysis(&mut self, clusters: usize) -> usize {
+        let base = &self.options.base;
+        let p = Params { clusters, ..base.clone() };
+        if let Some(i) = self.analyses.iter().position(|a| a.serves(&p)) {
+            return i;
+        }
+        let prepared: &'s Prepared<'a> = self.prepared;
+        self.analyses.push(prepared.analyse(&p));
+        self.analyses.len() - 1
+    }
+
+    /// Encodes and measures one point.
+    fn trial(&mut self, shape: Shape, pca_error: f64, stage: &str) -> Result<usize, RateError> {
+        let params = shape.params(pca_error.clamp(ERROR_MIN, ERROR_MAX), &self.options.base);
+        if let Some(i) = self.trials.iter().position(|t| t.params == params) {
+            return Ok(i);
+        }
+        let a = self.analysis(shape.clusters);
+        let (encoded, m) = evaluate(&self.analyses[a], self.anim, self.context, &params)?;
+        let (bpfv, sted, kg) = (m.bpfv, m.sted, m.kg);
+        let feasible = self.feasible(bpfv, sted, kg);
+        self.trials.push(Trial { params, stage: stage.to_string(), bytes: encoded.bytes.len(), bpfv, sted, kg, feasible });
+        self.encoded.push(encoded);
+        Ok(self.trials.len() - 1)
+    }
+
+    /// Solves for the PCA error of one shape, from `e0`, by a secant search on
+    /// x = ln(error) against the excess; returns the shape's best feasible trial or, when
+    /// none is, which way the feature bits should go.
+    fn solve(&mut self, shape: Shape, e0: f64, stage: &str) -> Result<(Option<usize>, Side), RateError> {
+        self.solved.push(shape);
+        // A larger error makes the stream smaller and the errors larger: the excess falls
+        // with x for the bpfv target and rises for the error targets.
+        let falling = matches!(self.options.target, Target::Bpfv(_));
+        // Start from the slope the last search learnt: shapes differ little in it.
+        let mut slope = self.slope.unwrap_or(if falling { SLOPE_BPFV } else { SLOPE_ERROR });
+        let (lo, hi) = (ERROR_MIN.ln(), ERROR_MAX.ln());
+        let mut ok: Option<(f64, f64)> = None;
+        let mut bad: Option<(f64, f64)> = None;
+        let mut mine: Vec<usize> = Vec::new();
+        let mut x = e0.clamp(ERROR_MIN, ERROR_MAX).ln();
+        let mut last: Option<(f64, f64)> = None;
+        let mut side = Side::Unknown;
+        for _ in 0..ERROR_STEPS {
+            if self.spent() >= MAX_TRIALS {
+                break;
+            }
+            let i = self.trial(shape, x.exp(), stage)?;
+            mine.push(i);
+            let h = self.excess(&self.trials[i]);
+            let feasible = self.trials[i].feasible;
+            let guess = if falling { SLOPE_BPFV } else { SLOPE_ERROR };
+            let mut saturating = false;
+            if let Some((lx, lh)) = last {
+                if (x - lx).abs() > 1e-9 {
+                    let s = (h - lh) / (x - lx);
+                    saturating = s / guess < SATURATION;
+                    // Keep the sign the axis promises; a flat or reversed step says nothing.
+                    if s * slope > 0.0 && !saturating {
+                        slope = s;
+                        self.slope = Some(s);
+                    }
+                }
+            }
+            if !feasible && ok.is_none() && saturating {
+                side = if falling { Side::NeedsCoarser } else { Side::NeedsFiner };
+                break;
+            }
+            last = Some((x, h));
+            if feasible {
+                if h > -TOLERANCE {
+                    break; // within tolerance of the boundary
+                }
+                ok = Some((x, h));
+            } else {
+                bad = Some((x, h));
+            }
+            let next = match (ok, bad) {
+                (Some((xa, ha)), Some((xb, hb))) => {
+                    if (xa - xb).abs() < 0.02 {
+                        break;
+                    }
+                    // Regula falsi inside the bracket, kept off its ends.
+                    let t = xa - ha * (xb - xa) / (hb - ha);
+                    let (l, u) = (xa.min(xb), xa.max(xb));
+                    t.clamp(l + 0.1 * (u - l), u - 0.1 * (u - l))
+                }
+                _ => {
+                    // Aim slightly inside the feasible side, and never jump more than ×8.
+                    let t = x - (h + 0.01) / slope;
+                    t.clamp(x - 8f64.ln(), x + 8f64.ln()).clamp(lo, hi)
+                }
+            };
+            if (next - x).abs() < 1e-3 {
+                // Stuck at an end of the error range with the target unmet.
+                if !feasible {
+                    side = if falling { Side::NeedsCoarser } else { Side::NeedsFiner };
+                }
+                break;
+            }
+            x = next;
+        }
+        if ok.is_none() && mine.iter().all(|&i| !self.trials[i].feasible) && bad.is_some() && side == Side::Unknown {
+            // Ran out of steps on the infeasible side.
+            side = if falling { Side::NeedsCoarser } else { Side::NeedsFiner };
+        }
+        let mut best: Option<usize> = None;
+        for &i in mine.iter().filter(|&&i| self.trials[i].feasible) {
+            if best.map_or(true, |b| self.better(i, b, 0.0)) {
+                best = Some(i);
+            }
+        }
+        Ok((best, side))
+    }
+
+    fn kg_ok(&self, t: &Trial) -> bool {
+        matches!(self.options.target, Target::Kg(_)) || self.options.max_kg.map_or(true, |m| t.kg <= m)
+    }
+
+    fn error_of(&self, t: &Trial) -> f64 {
+        if matches!(self.options.target, Target::Kg(_)) { t.kg } else { t.sted }
+    }
+
+    fn frontier(&self) -> Vec<usize> {
+        let mut order: Vec<usize> = (0..self.trials.len()).filter(|&i| self.kg_ok(&self.trials[i])).collect();
+        order.sort_by(|&a, &b| self.trials[a].bytes.cmp(&self.trials[b].bytes).then(a.cmp(&b)));
+        let mut out = Vec::new();
+        let mut lowest = f64::INFINITY;
+        for i in order {
+            let e = self.error_of(&self.trials[i]);
+            if e < lowest {
+                lowest = e;
+                out.push(i);
+            }
+        }
+        out
+    }
+
+    fn reason(&self, chosen: usize) -> String {
+        let t = &self.trials[chosen];
+        let p = &t.params;
+        let kg = match (self.options.target, self.options.max_kg) {
+            (Target::Kg(_), _) | (_, None) => String::new(),
+            (_, Some(m)) => format!(" and KG ≤ {m}"),
+        };
+        let what = match self.options.target {
+            Target::Bpfv(b) => format!("the lowest STED with stream bpfv ≤ {b}{kg}"),
+            Target::Sted(s) => format!("the smallest stream with STED ≤ {s}{kg}"),
+            Target::Kg(g) => format!("the smallest stream with KG ≤ {g}"),
+        };
+        format!(
+            "{what} among {} trials: {:.4} bpfv ({} B), STED {:.5}, KG {:.4}, with {} clusters, feature bits {}, basis bits {}, PCA error {:.4}",
+            self.trials.len(),
+            t.bpfv,
+            t.bytes,
+            t.sted,
+            t.kg,
+            p.clusters,
+            p.feature_bits,
+            p.basis_bits,
+            p.pca_error
+        )
+    }
+
+    /// The error for a target no trial met, with the nearest value reached.
+    fn unreachable(&mut self) -> RateError {
+        let target = self.options.target.value();
+        let what = self.options.target.name();
+        match self.options.target {
+            Target::Bpfv(b) => {
+                let smallest = self.trials.iter().map(|t| t.bpfv).fold(f64::INFINITY, f64::min);
+                let within: Vec<&Trial> = self.trials.iter().filter(|t| t.bpfv <= b).collect();
+                if within.is_empty() {
+                    // Below the stream's fixed cost: say what the coarsest stream costs.
+                    let coarse = Shape { clusters: 1, feature_bits: BITS_MIN, delta: 0 };
+                    let nearest = match self.trial(coarse, ERROR_MAX, "coarsest") {
+                        Ok(i) => self.trials[i].bpfv.min(smallest),
+                        Err(_) => smallest,
+                    };
+                    let c = self.prepared.fixed_bytes();
+                    RateError::Unreachable {
+                        what,
+                        target,
+                        nearest,
+                        detail: format!(
+                            "the smallest stream this animation allows is {nearest:.4} bpfv (connectivity, vertex order and frame times alone take {c} B, {:.4} bpfv)",
+                            metrics::bpfv(c, self.anim.vertex_count, self.anim.frame_count)
+                        ),
+                    }
+                } else {
+                    let lowest_kg = within.iter().map(|t| t.kg).fold(f64::INFINITY, f64::min);
+                    let nearest = self
+                        .trials
+                        .iter()
+                        .filter(|t| self.options.max_kg.map_or(true, |m| t.kg <= m))
+                        .map(|t| t.bpfv)
+                        .fold(f64::INFINITY, f64::min);
+                    RateError::Unreachable {
+                        what,
+                        target,
+                        nearest,
+                        detail: format!(
+                            "within {b} bpfv KG stays above the bound {} (lowest {lowest_kg:.3}); the smallest stream found within the bound is {nearest:.4} bpfv (or raise the bound with --max-kg)",
+                            self.options.max_kg.unwrap_or(f64::INFINITY)
+                        ),
+                    }
+                }
+            }
+            Target::Sted(_) | Target::Kg(_) => {
+                // Report the finest setting's error when the search did not reach the end.
+                let fine = Shape { clusters: self.options.base.clusters, feature_bits: BITS_MAX, delta: 1 };
+                let _ = self.trial(fine, ERROR_MIN, "finest");
+                let kg_target = matches!(self.options.target, Target::Kg(_));
+                let nearest = self
+                    .trials
+                    .iter()
+                    .filter(|t| kg_target || self.options.max_kg.map_or(true, |m| t.kg <= m))
+                    .map(|t| if kg_target { t.kg } else { t.sted })
+                    .fold(f64::INFINITY, f64::min);
+                let bound = if kg_target { String::new() } else { self.options.max_kg.map_or(String::new(), |m| format!(" with KG ≤ {m}")) };
+                RateError::Unreachable {
+                    what,
+                    target,
+                    nearest,
+                    detail: format!("the lowest {what} reached{bound} is {nearest:.6} (finest setting tried: {BITS_MAX} feature bits, PCA error {ERROR_MIN})"),
+                }
+            }
+        }
+    }
+}
