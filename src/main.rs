@@ -134,6 +134,10 @@ enum Command {
         /// extension still play it (the extension is then optional: extensionsUsed only).
         #[arg(long)]
         fallback: bool,
+        /// Renumber the vertices of each animated primitive (all its attributes and indices)
+        /// into the order the stream codes them, which saves the stream's vertex order map.
+        #[arg(long)]
+        reorder: bool,
         #[command(flatten)]
         read: ReadArgs,
         /// Write the per-item report as JSON to this file.
@@ -375,8 +379,9 @@ fn run(command: Command) -> Result<()> {
             }
             Ok(())
         }
-        Command::Encode { inputs, output, quality, error, clusters, feature_bits, basis_bits, segment_frames, fallback, read, report, json } => {
+        Command::Encode { inputs, output, quality, error, clusters, feature_bits, basis_bits, segment_frames, fallback, reorder, read, report, json } => {
             let mut params = params_of(quality);
+            params.reorder_vertices = reorder;
             if let Some(x) = error {
                 params.pca_error = x;
             }

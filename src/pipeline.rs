@@ -194,6 +194,8 @@ pub fn encode(loaded: &Loaded, params: &Params, file: &str) -> Result<(Document,
 /// [`encode`]; with `fallback` the uncompressed per-frame data stays in the file beside the
 /// streams, and the extension is optional (`extensionsUsed` only).
 pub fn encode_with(loaded: &Loaded, params: &Params, file: &str, fallback: bool) -> Result<(Document, Vec<ItemReport>), Error> {
+    let reordered;
+    let loaded = if params.reorder_vertices { reordered = reorder_vertices(loaded, file)?; &reordered } else { loaded };
     let mut doc = to_per_frame(loaded)?;
     let slots = extension::locate(&doc, &loaded.items)?;
     let cerr = |source| Error::Codec { file: file.to_string(), source };
@@ -280,6 +282,39 @@ pub fn encode_with(loaded: &Loaded, params: &Params, file: &str, fallback: bool)
         .collect();
     extension::attach_with(&mut doc, &attachments, fallback)?;
     Ok((doc, reports))
+}
+
+/// The input with the vertices of every animated primitive renumbered into the order the
+/// encoder codes them (see `codec::order`), in the document (every attribute, morph target
+/// and the indices, `gltf::reorder`) and in the items alike; the stream's order map is then
+/// the identity and costs next to nothing. Every clip of a primitive takes the order of its
+/// first clip (the connectivity is the primitive's; only the welding of equal trajectories
+/// can differ between clips). Refused, naming the primitive, where a primitive cannot be
+/// renumbered on its own (shared accessors, flipbooks, …): encode without reordering then.
+pub fn reorder_vertices(loaded: &Loaded, file: &str) -> Result<Loaded, Error> {
+    let mut doc = loaded.doc.clone();
+    let mut items = loaded.items.clone();
+    let mut done: Vec<((usize, usize), Vec<u32>)> = Vec::new();
+    for (r, a) in items.iter_mut() {
+        let key = (r.mesh, r.primitive);
+        if r.layout == Layout::Flipbook {
+            return Err(Error::Input(format!(
+                "{file}: meshes[{}].primitives[{}]: cannot renumber the vertices of a flipbook (one mesh per frame); encode without reordering",
+                r.mesh, r.primitive
+            )));
+        }
+        let order = match done.iter().find(|d| d.0 == key) {
+            Some(d) => d.1.clone(),
+            None => {
+                let order = codec::order::coding_order(a).map_err(|source| Error::Codec { file: file.to_string(), source })?;
+                gltf::reorder::reorder_primitive(&mut doc, r.mesh, r.primitive, &order)?;
+                done.push((key, order.clone()));
+                order
+            }
+        };
+        *a = codec::order::permute(a, &order).map_err(|source| Error::Codec { file: file.to_string(), source })?;
+    }
+    Ok(Loaded { doc, items, input_bytes: loaded.input_bytes })
 }
 
 /// Decodes every stream of a compressed document into standard glTF.

@@ -16,6 +16,7 @@ pub mod entropy;
 mod error;
 pub mod features;
 pub mod layout;
+pub mod order;
 pub mod params;
 pub mod pca;
 pub mod signal;

@@ -26,6 +26,11 @@ pub struct Params {
     /// Run the paper's deblocking on the encoder's own decoded frames and signal, per
     /// frame, where it lowers STED (the DBLK section).
     pub signal_deblocking: bool,
+    /// Renumber the vertices of each animated primitive into the order the encoder codes
+    /// them (`codec::order`), so the stream's vertex order map costs next to nothing. Not
+    /// the codec's doing (it keeps any order it is given): `pipeline::encode` applies it to
+    /// the whole primitive (every attribute and the indices) before encoding.
+    pub reorder_vertices: bool,
 }
 
 /// Named settings for `--quality`.
@@ -69,6 +74,7 @@ impl Default for Params {
             max_basis: 200,
             edge_adaptive_steps: true,
             signal_deblocking: true,
+            reorder_vertices: false,
         }
     }
 }

@@ -215,6 +215,17 @@ pub fn read_accessor_u32(doc: &Document, index: usize) -> Result<AccessorData<u3
     read_with(doc, index, 0u32, &conv_u32)
 }
 
+/// Reads accessor `index` component by component as raw little-endian bytes (the first
+/// component-size bytes of each entry; stride, offset and sparse applied), for callers that
+/// move elements without converting them (vertex reordering).
+pub(crate) fn read_accessor_raw(doc: &Document, index: usize) -> Result<AccessorData<[u8; 4]>, GltfError> {
+    read_with(doc, index, [0u8; 4], &|_, _, b: &[u8]| {
+        let mut o = [0u8; 4];
+        o[..b.len()].copy_from_slice(b);
+        Ok(o)
+    })
+}
+
 /// Reads a float accessor, requiring `components` per element and finite values.
 pub(crate) fn read_finite(doc: &Document, index: usize, components: usize, path: &str) -> Result<AccessorData<f32>, GltfError> {
     let a = read_accessor_f32(doc, index).map_err(|e| e.within(path))?;

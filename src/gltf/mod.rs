@@ -21,6 +21,7 @@ mod read;
 mod write;
 
 pub mod extension;
+pub mod reorder;
 pub use accessor::{read_accessor_f32, read_accessor_u32, AccessorData};
 pub use read::{find_animations, read_animation, AnimationRef, Layout, ReadOptions};
 pub use write::{document_from_animation, write_per_frame};
