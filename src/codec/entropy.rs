@@ -29,6 +29,49 @@ pub struct RangeEncoder {
     cache: u8,
     cache_size: u64,
     out: Vec<u8>,
+    /// What the models coded, when asked for ([`RangeEncoder::recording`]); `None` costs one
+    /// untaken branch per model call.
+    recording: Option<Box<Recording>>,
+}
+
+/// The kind of model that coded a recorded value.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum SymbolKind {
+    /// A [`BitModel`] through [`RangeEncoder::encode_bit`] (values 0 and 1).
+    Bit,
+    /// A [`SymbolModel`] of `2^bits` symbols.
+    Symbol { bits: u32 },
+    /// [`IntModel::encode_unsigned`].
+    Unsigned,
+    /// [`IntModel::encode_signed`].
+    Signed,
+}
+
+/// The values the models coded, in coding order, each with its context: one context per
+/// model instance (told apart by its address and kind while the encoder lives; a model
+/// dropped and another made at the same place would share one, which only the stage-local
+/// flags of one section could do). For comparing entropy coders on the same symbols; the
+/// decoder never sees any of this.
+#[derive(Clone, Debug, Default)]
+pub struct Recording {
+    /// (context, value) in coding order.
+    pub symbols: Vec<(u32, i64)>,
+    /// The kind of each context, by context id (ids in order of first use).
+    pub contexts: Vec<SymbolKind>,
+    ids: std::collections::HashMap<(SymbolKind, usize), u32>,
+}
+
+impl Recording {
+    fn push<T>(&mut self, kind: SymbolKind, model: &T, value: i64) {
+        // The address only names the model; nothing is read through it.
+        let key = (kind, model as *const T as usize);
+        let next = self.contexts.len() as u32;
+        let id = *self.ids.entry(key).or_insert(next);
+        if id == next {
+            self.contexts.push(kind);
+        }
+        self.symbols.push((id, value));
+    }
 }
 
 impl Default for RangeEncoder {
@@ -39,7 +82,27 @@ impl Default for RangeEncoder {
 
 impl RangeEncoder {
     pub fn new() -> Self {
-        RangeEncoder { low: 0, range: u32::MAX, cache: 0, cache_size: 1, out: Vec::new() }
+        RangeEncoder { low: 0, range: u32::MAX, cache: 0, cache_size: 1, out: Vec::new(), recording: None }
+    }
+
+    /// An encoder that also records every value the models code (see [`Recording`]); the
+    /// bytes are the same as without.
+    pub fn recording() -> Self {
+        RangeEncoder { recording: Some(Box::default()), ..Self::new() }
+    }
+
+    /// Flushes; returns the coded bytes and what was recorded (`None` unless made by
+    /// [`RangeEncoder::recording`]).
+    pub fn finish_recorded(mut self) -> (Vec<u8>, Option<Recording>) {
+        let r = self.recording.take().map(|b| *b);
+        (self.finish(), r)
+    }
+
+    #[inline]
+    fn record<T>(&mut self, kind: SymbolKind, model: &T, value: i64) {
+        if let Some(r) = self.recording.as_deref_mut() {
+            r.push(kind, model, value);
+        }
     }
 
     fn shift_low(&mut self) {
@@ -63,6 +126,13 @@ impl RangeEncoder {
     /// Codes `bit` with the adaptive model `m`, then updates `m`.
     #[inline]
     pub fn encode_bit(&mut self, m: &mut BitModel, bit: bool) {
+        self.record(SymbolKind::Bit, m, bit as i64);
+        self.code_bit(m, bit);
+    }
+
+    /// [`RangeEncoder::encode_bit`] without recording: the bits inside symbol and integer models.
+    #[inline]
+    fn code_bit(&mut self, m: &mut BitModel, bit: bool) {
         let bound = (self.range >> PROB_BITS) * m.0 as u32;
         if !bit {
             self.range = bound;
@@ -202,11 +272,16 @@ impl SymbolModel {
     }
 
     pub fn encode(&mut self, enc: &mut RangeEncoder, symbol: u32) {
+        enc.record(SymbolKind::Symbol { bits: self.bits }, self, symbol as i64);
+        self.code(enc, symbol);
+    }
+
+    fn code(&mut self, enc: &mut RangeEncoder, symbol: u32) {
         debug_assert!(symbol < self.alphabet());
         let mut node = 1usize;
         for i in (0..self.bits).rev() {
             let bit = (symbol >> i) & 1 == 1;
-            enc.encode_bit(&mut self.nodes[node], bit);
+            enc.code_bit(&mut self.nodes[node], bit);
             node = (node << 1) | bit as usize;
         }
     }
@@ -251,15 +326,20 @@ impl IntModel {
     }
 
     pub fn encode_unsigned(&mut self, enc: &mut RangeEncoder, u: u32) {
+        enc.record(SymbolKind::Unsigned, self, u as i64);
+        self.code_unsigned(enc, u);
+    }
+
+    fn code_unsigned(&mut self, enc: &mut RangeEncoder, u: u32) {
         let x = u as u64 + 1;
         let k = 64 - x.leading_zeros(); // 1..=33
-        self.length.encode(enc, k - 1);
+        self.length.code(enc, k - 1);
         let rest = k - 1;
         let adaptive = rest.min(ADAPTIVE_BITS);
         let mut node = 1usize;
         for i in 0..adaptive {
             let bit = (x >> (rest - 1 - i)) & 1 == 1;
-            enc.encode_bit(&mut self.mantissa[((k as usize) << ADAPTIVE_BITS) + node], bit);
+            enc.code_bit(&mut self.mantissa[((k as usize) << ADAPTIVE_BITS) + node], bit);
             node = (node << 1) | bit as usize;
         }
         let direct = rest - adaptive;
@@ -303,9 +383,10 @@ impl IntModel {
     }
 
     pub fn encode_signed(&mut self, enc: &mut RangeEncoder, v: i32) {
-        self.encode_unsigned(enc, v.unsigned_abs());
+        enc.record(SymbolKind::Signed, self, v as i64);
+        self.code_unsigned(enc, v.unsigned_abs());
         if v != 0 {
-            enc.encode_bit(&mut self.sign, v < 0);
+            enc.code_bit(&mut self.sign, v < 0);
         }
     }
 
@@ -373,6 +454,33 @@ mod tests {
         assert_eq!(im.decode_unsigned(&mut dec), Some(u32::MAX));
         assert!(!dec.overrun());
         assert!(dec.position() <= bytes.len());
+    }
+
+    #[test]
+    fn recording_keeps_the_bytes_and_lists_each_model_call() {
+        let code = |enc: &mut RangeEncoder| {
+            let (mut b0, mut sm, mut im) = ([BitModel::default(); 2], SymbolModel::new(3), IntModel::new());
+            for i in 0..50u32 {
+                enc.encode_bit(&mut b0[(i % 2) as usize], i % 3 == 0);
+                sm.encode(enc, i % 7);
+                im.encode_signed(enc, i as i32 - 25);
+                im.encode_unsigned(enc, i * 1000);
+            }
+        };
+        let mut plain = RangeEncoder::new();
+        code(&mut plain);
+        let mut rec = RangeEncoder::recording();
+        code(&mut rec);
+        let (bytes, r) = rec.finish_recorded();
+        assert_eq!(bytes, plain.finish(), "recording must not change the stream");
+        let r = r.expect("a recording");
+        // Two bit models, one symbol model, one integer model used signed and unsigned; the
+        // models' inner bits are not listed.
+        assert_eq!(r.contexts, vec![SymbolKind::Bit, SymbolKind::Symbol { bits: 3 }, SymbolKind::Signed, SymbolKind::Unsigned, SymbolKind::Bit]);
+        assert_eq!(r.symbols.len(), 200);
+        assert_eq!(&r.symbols[..5], &[(0, 1), (1, 0), (2, -25), (3, 0), (4, 0)]);
+        assert_eq!(r.symbols[199], (3, 49_000));
+        assert!(RangeEncoder::new().finish_recorded().1.is_none());
     }
 
     #[test]
