@@ -275,9 +275,8 @@ fn constriction_static(r: &Recording) -> (usize, usize) {
             let symbols: Vec<i64> = c.keys().copied().collect();
             let total: u64 = c.values().sum();
             let probs: Vec<f64> = c.values().map(|&n| n as f64 / total as f64).collect();
-            let m = DefaultNonContiguousCategoricalEncoderModel::from_symbols_and_floating_point_probabilities_fast(symbols, &probs, None)
-                .expect("a categorical model");
-            m
+            DefaultNonContiguousCategoricalEncoderModel::from_symbols_and_floating_point_probabilities_fast(symbols, &probs, None)
+                .expect("a categorical model")
         }));
     }
     let mut enc = DefaultRangeEncoder::new();

@@ -19,6 +19,10 @@ const ELEMENT_ARRAY_BUFFER: u32 = 34963;
 /// Primitive extensions that do not describe vertex data (safe to keep as they are).
 const HARMLESS_EXTENSIONS: &[&str] = &["KHR_materials_variants"];
 
+/// Per accessor of the primitive: `None` (no data: zeros in any order) or its components per
+/// element and raw component bytes.
+type Plan = Option<(usize, Vec<[u8; 4]>)>;
+
 fn component_size(ct: u64) -> Option<usize> {
     match ct {
         5120 | 5121 => Some(1),
@@ -157,7 +161,7 @@ pub fn reorder_primitive(doc: &mut Document, mesh: usize, prim: usize, order: &[
 
     // Check every accessor before writing anything.
     let n_acc = doc.list("accessors").len();
-    let mut plans: BTreeMap<usize, Option<(usize, Vec<[u8; 4]>)>> = BTreeMap::new();
+    let mut plans: BTreeMap<usize, Plan> = BTreeMap::new();
     for (slot, i) in &slots {
         if plans.contains_key(i) {
             continue; // one accessor in two slots of this primitive: permuted once
