@@ -147,6 +147,10 @@ enum Command {
         /// extension still play it (the extension is then optional: extensionsUsed only).
         #[arg(long)]
         fallback: bool,
+        /// Renumber the vertices of each animated primitive (all its attributes and indices)
+        /// into the order the stream codes them, which saves the stream's vertex order map.
+        #[arg(long)]
+        reorder: bool,
         #[command(flatten)]
         read: ReadArgs,
         /// Write the per-item report as JSON to this file.
@@ -408,11 +412,13 @@ fn run(command: Command) -> Result<()> {
             target_kg,
             max_kg,
             fallback,
+            reorder,
             read,
             report,
             json,
         } => {
             let mut params = params_of(quality);
+            params.reorder_vertices = reorder;
             if let Some(x) = error {
                 params.pca_error = x;
             }

@@ -3,7 +3,7 @@
 use super::basis::{self, BasisModels, ClusterBasis, QuantisedBasis};
 use super::cluster::{kmeans_l1, Trajectories};
 use super::connectivity::{self, Predictor};
-use super::entropy::RangeEncoder;
+use super::entropy::{RangeEncoder, Recording};
 use super::error::CodecError;
 use super::features::{self, FeatureModels, SegmentGeometry};
 use super::layout;
@@ -68,10 +68,39 @@ pub struct Prepared<'a> {
     /// Equation 3's l: the mean edge length over all frames.
     edge_length: f64,
     parallelograms: Vec<Vec<[u32; 3]>>,
+    /// Whether the range encoders record what they code (see [`encode_recorded`]).
+    record: bool,
+    connectivity_recording: Option<Recording>,
+}
+
+/// The symbols each section's range encoder coded, by section name, for comparing entropy
+/// coders on the same symbols (`examples/entropy_compare.rs`).
+pub type SectionRecordings = Vec<(&'static str, Recording)>;
+
+/// [`encode`], also returning what the range encoders of the connectivity, labels, basis and
+/// features sections coded. The stream is the same bytes.
+pub fn encode_recorded(anim: &Animation, params: &Params) -> Result<(Encoded, SectionRecordings), CodecError> {
+    check_params(params)?;
+    let prepared = prepare_with(anim, true)?;
+    let analysis = prepared.analyse(params);
+    let (encoded, _, coded) = analysis.finish_inner(params, None)?;
+    let mut out = Vec::new();
+    out.extend(prepared.connectivity_recording.clone().map(|r| ("connectivity", r)));
+    out.extend(analysis.label_recording.clone().map(|r| ("labels", r)));
+    out.extend(coded.into_iter().flatten());
+    Ok((encoded, out))
+}
+
+fn new_encoder(record: bool) -> RangeEncoder {
+    if record { RangeEncoder::recording() } else { RangeEncoder::new() }
 }
 
 /// Checks the animation and codes its connectivity.
 pub fn prepare(anim: &Animation) -> Result<Prepared<'_>, CodecError> {
+    prepare_with(anim, false)
+}
+
+fn prepare_with(anim: &Animation, record: bool) -> Result<Prepared<'_>, CodecError> {
     anim.validate().map_err(|e| CodecError::invalid_input(e.to_string()))?;
     let (v, f) = (anim.vertex_count, anim.frame_count);
     if v == 0 {
@@ -82,7 +111,7 @@ pub fn prepare(anim: &Animation) -> Result<Prepared<'_>, CodecError> {
     }
     let welding = anim.weld();
     let welded_triangles = welding.triangles(&anim.triangles);
-    let mut enc = RangeEncoder::new();
+    let mut enc = new_encoder(record);
     layout::encode_welding(&mut enc, &welding.welded_of);
     let conn = connectivity::encode(welding.welded_count(), &welded_triangles, true, &mut enc)
         .map(|e| e.connectivity)
@@ -91,7 +120,7 @@ pub fn prepare(anim: &Animation) -> Result<Prepared<'_>, CodecError> {
         layout::encode_corners(&mut enc, &welding.welded_of, &anim.triangles, &conn.input_triangles())
             .ok_or_else(|| CodecError::invalid_input("connectivity did not reproduce the input triangles"))?;
     }
-    let connectivity_bytes = enc.finish();
+    let (connectivity_bytes, connectivity_recording) = enc.finish_recorded();
     let coded = conn.coded_vertex_count();
     let source: Vec<usize> = conn.input_vertex.iter().map(|&w| welding.representative[w as usize] as usize).collect();
     let geometry_vertices: Vec<usize> =
@@ -99,7 +128,19 @@ pub fn prepare(anim: &Animation) -> Result<Prepared<'_>, CodecError> {
     let diagonal = bounding_diagonal(anim);
     let edge_length = average_edge_length(anim, &welded_triangles, &welding.representative);
     let parallelograms = features::parallelograms(coded, &conn.triangles);
-    Ok(Prepared { anim, welding, connectivity_bytes, conn, source, geometry_vertices, diagonal, edge_length, parallelograms })
+    Ok(Prepared {
+        anim,
+        welding,
+        connectivity_bytes,
+        conn,
+        source,
+        geometry_vertices,
+        diagonal,
+        edge_length,
+        parallelograms,
+        record,
+        connectivity_recording,
+    })
 }
 
 /// The clusters and the PCA of each cluster and segment for one cluster count and
@@ -118,6 +159,7 @@ pub struct Analysis<'p, 'a> {
     /// Per-cluster step exponents e_c (δ_c = δ · 2^(e_c/4)).
     exponents: Vec<i32>,
     label_bytes: Vec<u8>,
+    label_recording: Option<Recording>,
     members: Vec<Vec<usize>>,
     /// Per segment, per cluster.
     decompositions: Vec<Vec<Decomposition>>,
@@ -165,10 +207,10 @@ impl<'a> Prepared<'a> {
             .map(|&lc| if params.edge_adaptive_steps && lc > 0.0 { (4.0 * (lc / edge_length).log2()).round() as i32 } else { 0 })
             .map(|e| e.clamp(-features::MAX_STEP_EXPONENT, 0))
             .collect();
-        let mut enc = RangeEncoder::new();
+        let mut enc = new_encoder(self.record);
         features::encode_labels(&mut enc, &self.conn.predictors, &labels, k);
         features::encode_step_exponents(&mut enc, &exponents);
-        let label_bytes = enc.finish();
+        let (label_bytes, label_recording) = enc.finish_recorded();
         let mut members: Vec<Vec<usize>> = vec![Vec::new(); k];
         for &gk in &self.geometry_vertices {
             members[labels[gk] as usize].push(gk);
@@ -190,6 +232,7 @@ impl<'a> Prepared<'a> {
             labels,
             exponents,
             label_bytes,
+            label_recording,
             members,
             decompositions,
         }
@@ -236,6 +279,15 @@ impl Analysis<'_, '_> {
         params: &Params,
         sted_context: Option<&crate::metrics::StedContext>,
     ) -> Result<(Encoded, Option<super::Decoded>), CodecError> {
+        self.finish_inner(params, sted_context).map(|(e, d, _)| (e, d))
+    }
+
+    #[allow(clippy::type_complexity)]
+    fn finish_inner(
+        &self,
+        params: &Params,
+        sted_context: Option<&crate::metrics::StedContext>,
+    ) -> Result<(Encoded, Option<super::Decoded>, [Option<(&'static str, Recording)>; 2]), CodecError> {
         check_params(params)?;
         if !self.serves(params) {
             return Err(CodecError::invalid_input("internal: the analysis was made for other clusters or segments"));
@@ -252,9 +304,9 @@ impl Analysis<'_, '_> {
         let steps = super::cluster_steps(feature_step, &self.exponents);
 
         // Per segment: PCA truncation per cluster, basis coding, feature coding.
-        let mut basis_enc = RangeEncoder::new();
+        let mut basis_enc = new_encoder(p.record);
         let mut basis_models = BasisModels::default();
-        let mut feature_enc = RangeEncoder::new();
+        let mut feature_enc = new_encoder(p.record);
         let mut feature_models = FeatureModels::default();
         let mut basis_sizes = Vec::new();
         for (range, decompositions) in segments(f, params.segment_frames).zip(&self.decompositions) {
@@ -301,8 +353,8 @@ impl Analysis<'_, '_> {
                 geometry.encode_vertex(&mut feature_enc, &mut feature_models, kk, t);
             }
         }
-        let basis_bytes = basis_enc.finish();
-        let feature_bytes = feature_enc.finish();
+        let (basis_bytes, basis_recording) = basis_enc.finish_recorded();
+        let (feature_bytes, feature_recording) = feature_enc.finish_recorded();
 
         let header = Header {
             vertices: v as u32,
@@ -382,7 +434,8 @@ impl Analysis<'_, '_> {
             bytes: bytes.len(),
             deblock_flags,
         };
-        Ok((Encoded { bytes, report }, own_decoded))
+        let recordings = [basis_recording.map(|r| ("basis", r)), feature_recording.map(|r| ("features", r))];
+        Ok((Encoded { bytes, report }, own_decoded, recordings))
     }
 }
 

@@ -16,13 +16,14 @@ pub mod entropy;
 mod error;
 pub mod features;
 pub mod layout;
+pub mod order;
 pub mod params;
 pub mod pca;
 pub mod rate;
 pub mod signal;
 pub mod stream;
 
-pub use encoder::{prepare, Analysis, EncodeReport, Encoded, Prepared};
+pub use encoder::{encode_recorded, prepare, Analysis, EncodeReport, Encoded, Prepared, SectionRecordings};
 pub use error::{CodecError, ErrorKind};
 pub use params::{Params, Quality};
 pub use signal::{DeblockMode, Signalling};
