@@ -21,6 +21,7 @@ fn claim(relative: &str) {
         .points
         .iter()
         .filter(|p| (p.codec == compare::OURS || p.codec == compare::OURS_DEBLOCKED) && p.sted <= draco.sted)
+        // (the ladder only: the rate-controlled point is checked below)
         .min_by_key(|p| p.bytes)
         .unwrap_or_else(|| panic!("{relative}: no setting of ours reaches Draco -qp 12's STED {}", draco.sted));
     let packs: Vec<_> = s.points.iter().filter(|p| p.codec == compare::GLTFPACK).collect();
@@ -37,6 +38,15 @@ fn claim(relative: &str) {
         draco.bytes, draco.sted, ours.codec, ours.setting, ours.bytes, ours.sted, ours.kg, pack.setting, pack.bytes, pack.sted
     );
     assert!(vs_draco >= 10.0, "{relative}: only {vs_draco:.2}× smaller than Draco -qp 12");
+    // Rate control asked for Draco's STED itself: the decoded file meets it (world space,
+    // measured here, not by the search), and is smaller than the ladder's pick.
+    let t = s.points.iter().find(|p| p.codec == compare::OURS_TARGETED).expect("a rate-controlled point");
+    assert!(t.sted <= draco.sted, "{relative}: --target-sted {} gave STED {}", draco.sted, t.sted);
+    assert!(t.kg <= 1.0, "{relative}: KG {} over the default bound", t.kg);
+    let vs_draco_targeted = draco.bytes as f64 / t.bytes as f64;
+    eprintln!("{relative}: --target-sted {:.5}: {} B STED {:.5} KG {:.4} ({}); {vs_draco_targeted:.2}× smaller than Draco -qp 12", draco.sted, t.bytes, t.sted, t.kg, t.note);
+    // (the search lands within a few per cent of the best of its space; the ladder is in that space)
+    assert!(t.bytes as f64 <= ours.bytes as f64 * 1.05, "{relative}: rate control {} B, the ladder's pick {} B", t.bytes, ours.bytes);
     assert!(vs_pack >= 4.0, "{relative}: only {vs_pack:.2}× smaller than gltfpack -cc {}", pack.setting);
 }
 

@@ -39,6 +39,7 @@ fn colour(codec: &str) -> RGBColor {
     match codec {
         super::OURS => RGBColor(31, 119, 180),
         super::OURS_DEBLOCKED => RGBColor(44, 160, 44),
+        super::OURS_TARGETED => RGBColor(23, 190, 207),
         super::DRACO => RGBColor(214, 39, 40),
         super::GLTFPACK => RGBColor(255, 127, 14),
         super::GLTF_TRANSFORM => RGBColor(148, 103, 189),

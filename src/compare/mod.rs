@@ -27,6 +27,8 @@ use std::path::{Path, PathBuf};
 /// Names of the codecs as they appear in the CSV, JSON, chart and report.
 pub const OURS: &str = "coddyac";
 pub const OURS_DEBLOCKED: &str = "coddyac+deblock";
+/// Ours by rate control at the STED of a Draco point (`encode --target-sted S --reorder`).
+pub const OURS_TARGETED: &str = "coddyac --target-sted";
 pub const DRACO: &str = "draco";
 pub const GLTFPACK: &str = "gltfpack -cc";
 pub const GLTF_TRANSFORM: &str = "gltf-transform meshopt";
@@ -112,11 +114,14 @@ pub struct Options {
     pub draco_qp: Option<Vec<u8>>,
     /// gltfpack `-vp` values; `None` takes 8, 10, 12, 14, 16 (12 with `quick`).
     pub gltfpack_vp: Option<Vec<u8>>,
+    /// Draco `-qp` values whose STED our rate control is asked to meet (with "ours" and
+    /// "draco" both run); `None` takes 12.
+    pub match_draco_qp: Option<Vec<u8>>,
 }
 
 impl Options {
     pub fn new(out: PathBuf) -> Options {
-        Options { out, quick: false, tools: Tools::find(), codecs: FAMILIES.iter().map(|s| s.to_string()).collect(), settings: None, draco_qp: None, gltfpack_vp: None }
+        Options { out, quick: false, tools: Tools::find(), codecs: FAMILIES.iter().map(|s| s.to_string()).collect(), settings: None, draco_qp: None, gltfpack_vp: None, match_draco_qp: None }
     }
     fn wants(&self, family: &str) -> bool {
         self.codecs.iter().any(|c| c == family)
@@ -284,7 +289,18 @@ pub fn run(input: &Path, opts: &Options) -> Result<Summary, CompareError> {
         match (&opts.tools.draco_encoder, &opts.tools.draco_decoder) {
             (Some(enc), Some(dec)) => {
                 let qps: Vec<u8> = opts.draco_qp.clone().unwrap_or_else(|| if opts.quick { vec![10, 12] } else { (8..=16).collect() });
-                points.extend(draco::run(&subject, enc, dec, &qps, &work.path)?);
+                let draco = draco::run(&subject, enc, dec, &qps, &work.path)?;
+                if opts.wants("ours") {
+                    // Our stream at exactly Draco's STED, by rate control.
+                    let matched = opts.match_draco_qp.clone().unwrap_or_else(|| vec![12]);
+                    let targets: Vec<(String, f64)> = draco
+                        .iter()
+                        .filter(|p| matched.iter().any(|q| p.setting == format!("-qp {q}")))
+                        .map(|p| (p.setting.clone(), p.sted))
+                        .collect();
+                    points.extend(ours::targeted(&subject, &targets)?);
+                }
+                points.extend(draco);
             }
             _ => missing.push(opts.tools.missing().into_iter().find(|m| m.starts_with("Draco")).unwrap_or_default()),
         }

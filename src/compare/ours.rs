@@ -1,7 +1,8 @@
 //! Our codec at a ladder of settings, each measured as decoded (`coddyac`) and deblocked
 //! with the paper's algorithm (`coddyac+deblock`), through the compressed glTF file.
 
-use super::{transformed, CompareError, Point, Subject, OURS, OURS_DEBLOCKED};
+use super::{transformed, CompareError, Point, Subject, OURS, OURS_DEBLOCKED, OURS_TARGETED};
+use crate::codec::rate::{RateOptions, Target};
 use crate::codec::Params;
 use crate::deblock::DeblockParams;
 use crate::pipeline::{self, DeblockMode};
@@ -74,4 +75,53 @@ pub(crate) fn run(subject: &Subject, settings: &[Setting]) -> Result<Vec<Point>,
         }
     }
     Ok(points)
+}
+
+/// Our stream by rate control at each `(Draco setting, its STED)`: `--target-sted` with the
+/// vertices renumbered (`--reorder`: Draco's decoder renumbers them too), or in the input's
+/// layout where renumbering is refused; decoded the default way, measured in world space.
+pub(crate) fn targeted(subject: &Subject, targets: &[(String, f64)]) -> Result<Vec<Point>, CompareError> {
+    let file = subject.input.display().to_string();
+    let mut points = Vec::new();
+    for (setting, sted) in targets {
+        let options = |reorder: bool| {
+            pipeline::Settings::Target(RateOptions {
+                base: Params { reorder_vertices: reorder, ..Params::default() },
+                ..RateOptions::new(Target::Sted(*sted))
+            })
+        };
+        let t = Instant::now();
+        let (reordered, (doc, reports)) = match pipeline::encode_settings(&subject.loaded, &options(true), &file, false) {
+            Ok(x) => (true, x),
+            // Renumbering refused (shared accessors, a flipbook): the input's layout.
+            Err(_) => (false, pipeline::encode_settings(&subject.loaded, &options(false), &file, false)?),
+        };
+        let encode_seconds = reports.first().map(|r| r.encode_seconds).unwrap_or_else(|| t.elapsed().as_secs_f64());
+        let glb = doc.to_glb().map_err(pipeline::Error::from)?;
+        let stream_bytes: usize = reports.iter().map(|r| r.stream_bytes).sum();
+        let reread = crate::gltf::Document::from_slice(&glb, None, &subject.name).map_err(pipeline::Error::from)?;
+        let t = Instant::now();
+        let (_, decoded) = pipeline::decode(&reread, None, &DeblockParams::default())?;
+        let decode_seconds = t.elapsed().as_secs_f64();
+        let a = decoded.into_iter().next().map(|(_, a)| a).ok_or_else(|| CompareError::Input { file: file.clone(), msg: "the compressed file decoded to no animation".into() })?;
+        let a = if reordered { unpermuted(&subject.mesh_space, &a, &file)? } else { a };
+        let q = subject.measure(&transformed(&a, &subject.transform))?;
+        let mut p = subject.point(OURS_TARGETED, format!("STED of Draco {setting}"), stream_bytes as u64, "stream bytes (connectivity, first frame, all frames)", &q);
+        p.file_bytes = Some(glb.len() as u64);
+        p.encode_seconds = encode_seconds;
+        p.decode_seconds = decode_seconds;
+        p.note = if reordered { "vertices renumbered (--reorder), matched back by the coding order".into() } else { "same vertex layout as the input".into() };
+        points.push(p);
+    }
+    Ok(points)
+}
+
+/// Decoded frames of a `--reorder` stream back in the input's vertex layout: the renumbering
+/// is the coding order of the input animation (`codec::order`), which is deterministic.
+fn unpermuted(original: &crate::Animation, decoded: &crate::Animation, file: &str) -> Result<crate::Animation, CompareError> {
+    let order = crate::codec::order::coding_order(original).map_err(|source| pipeline::Error::Codec { file: file.to_string(), source })?;
+    // `permute(decoded, inverse)`: vertex j of the result is decoded vertex inverse[j], the new number of input vertex j.
+    let codec_err = |source| CompareError::from(pipeline::Error::Codec { file: file.to_string(), source });
+    let inverse = crate::codec::order::inverse(&order).ok_or_else(|| codec_err(crate::codec::CodecError::invalid_input("the coding order is not a permutation")))?;
+    crate::codec::order::permute(decoded, &inverse).map_err(codec_err)
 }

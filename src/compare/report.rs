@@ -1,7 +1,7 @@
 //! The comparison's outputs: `points.csv`, `points.json`, the charts and `report.md` (the table,
 //! and for each STED level the winner and the ratio of sizes).
 
-use super::{chart, io_err, CompareError, Options, Point, Subject, DRACO, GLTFPACK, OURS, OURS_DEBLOCKED};
+use super::{chart, io_err, CompareError, Options, Point, Subject, DRACO, GLTFPACK, OURS, OURS_DEBLOCKED, OURS_TARGETED};
 use serde_json::json;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -131,7 +131,7 @@ pub(crate) fn markdown(subject: &Subject, points: &[Point], missing: &[String]) 
             let mut ranked: Vec<(&str, u64)> = names.iter().zip(&best).filter_map(|(n, b)| b.map(|p| (*n, p.bytes))).collect();
             ranked.sort_by_key(|r| r.1);
             // Our plain and deblocked figures share one stream: the next best is another codec.
-            let family = |c: &str| if c == OURS_DEBLOCKED { OURS.to_string() } else { c.to_string() };
+            let family = |c: &str| if c == OURS_DEBLOCKED || c == OURS_TARGETED { OURS.to_string() } else { c.to_string() };
             if let Some(&(w, _)) = ranked.first() {
                 let fw = family(w);
                 let mut seen = false;
@@ -171,6 +171,13 @@ pub(crate) fn markdown(subject: &Subject, points: &[Point], missing: &[String]) 
                 }
                 md.push_str(".\n");
             }
+        }
+        if let Some(t) = points.iter().find(|p| p.codec == OURS_TARGETED && p.setting == "STED of Draco -qp 12") {
+            let _ = writeln!(
+                md,
+                "\nBy rate control at that STED (`coddyac encode --target-sted {:.5} --reorder`): {} B (STED {:.5}, KG {:.4}, {:.4} bpfv) = **{:.1}× smaller than Draco -qp 12** ({:.3} bpfv), search {:.1} s.",
+                d12.sted, t.bytes, t.sted, t.kg, t.bpfv, d12.bytes as f64 / t.bytes.max(1) as f64, d12.bpfv, t.encode_seconds
+            );
         }
     }
     let _ = writeln!(md, "\nCharts: `rd_sted.svg` / `rd_sted.png` (bpfv against STED), `rd_kg.svg` / `rd_kg.png` (bpfv against KG).");
