@@ -3,6 +3,7 @@
 //! and the basis size N chosen by equation 3 of the paper.
 
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
+use std::sync::Mutex;
 
 /// The PCA of one cluster's trajectories (before quantisation).
 pub struct ClusterPca {
@@ -39,6 +40,20 @@ pub struct Decomposition {
     values: Vec<f64>,
     vectors: DMatrix<f64>,
     dim: usize,
+    /// Equation-3 errors with 0, 1, 2, … vectors, as far as a truncation needed them: a
+    /// later threshold that they answer costs nothing.
+    curve: Mutex<ErrorCurve>,
+}
+
+#[derive(Default)]
+struct ErrorCurve {
+    edge_length: f64,
+    /// `errors[n]`: the error with the first n vectors.
+    errors: Vec<f64>,
+    /// Root-mean-square coefficient of each vector taken.
+    rms: Vec<f64>,
+    /// No further vector can be taken (rank reached or all vectors taken).
+    complete: bool,
 }
 
 /// The decomposition of `rows` (n × D row-major) into at most `max_basis` directions.
@@ -46,52 +61,74 @@ pub fn decompose(rows: &[f32], dim: usize, max_basis: usize) -> Decomposition {
     let mean = mean_trajectory(rows, dim);
     let n = rows.len() / dim;
     let limit = max_basis.min(dim).min(n.saturating_sub(1));
+    let curve = Mutex::new(ErrorCurve::default());
     if limit == 0 {
-        return Decomposition { mean, values: Vec::new(), vectors: DMatrix::zeros(dim, 0), dim };
+        return Decomposition { mean, values: Vec::new(), vectors: DMatrix::zeros(dim, 0), dim, curve };
     }
     let s = centred(rows, dim, &mean);
     let (values, vectors) = principal_directions(&s, limit);
-    Decomposition { mean, values, vectors, dim }
+    Decomposition { mean, values, vectors, dim, curve }
 }
 
 impl Decomposition {
     /// The smallest basis whose equation-3 error on `rows` (the rows it was computed from)
     /// is at most `threshold`.
     pub fn truncate(&self, rows: &[f32], edge_length: f64, threshold: f64) -> ClusterPca {
+        let mut curve = self.curve.lock().unwrap_or_else(|e| e.into_inner());
+        if curve.edge_length != edge_length || curve.errors.is_empty() {
+            *curve = ErrorCurve { edge_length, errors: vec![centred_error(rows, self.dim, &self.mean, edge_length)], ..Default::default() };
+            curve.complete = self.values.is_empty();
+        }
+        let known = curve.errors.iter().position(|&e| e <= threshold);
+        let chosen = match known {
+            Some(n) => n,
+            None if curve.complete => curve.errors.len() - 1,
+            None => self.extend(&mut curve, rows, threshold),
+        };
+        ClusterPca {
+            mean: self.mean.clone(),
+            basis: self.vectors.columns(0, chosen).into_owned(),
+            coefficient_rms: curve.rms[..chosen].to_vec(),
+            error: curve.errors[chosen],
+        }
+    }
+
+    /// Takes vectors beyond those `curve` knows until the error is at most `threshold` or
+    /// no vector is left; returns how many are taken.
+    fn extend(&self, curve: &mut ErrorCurve, rows: &[f32], threshold: f64) -> usize {
         let dim = self.dim;
         let n = rows.len() / dim;
-        let mean = self.mean.clone();
-        let s = centred(rows, dim, &mean);
-        let scale = 1.0 / (edge_length.max(f64::MIN_POSITIVE) * (n * dim).max(1) as f64);
-        let err_of = |r: &DMatrix<f64>| r.iter().map(|x| x.abs()).sum::<f64>() * scale;
-        let mut error = err_of(&s);
-        if error <= threshold || self.values.is_empty() {
-            return ClusterPca { mean, basis: DMatrix::zeros(dim, 0), coefficient_rms: Vec::new(), error };
-        }
+        let s = centred(rows, dim, &self.mean);
+        let scale = 1.0 / (curve.edge_length.max(f64::MIN_POSITIVE) * (n * dim).max(1) as f64);
         let mut residual = s.clone();
-        let mut chosen = 0;
-        let mut rms = Vec::new();
+        let known = curve.errors.len() - 1;
         for j in 0..self.vectors.ncols() {
             if self.values[j] <= RANK_TOLERANCE * self.values[0].max(1e-300) {
+                curve.complete = true;
                 break;
             }
             let e = self.vectors.column(j);
             let y = coefficients(&s, &e);
+            // Residual and its absolute sum in one pass, in the column-major order of the
+            // one-threshold code (so the errors are the same bits).
+            let mut sum = 0.0;
             for d in 0..dim {
                 for i in 0..n {
                     residual[(i, d)] -= y[i] * e[d];
+                    sum += residual[(i, d)].abs();
                 }
             }
-            // nalgebra's norm (as the single-threshold code had it), so both give the same bits.
-            rms.push((nalgebra::DVector::from_column_slice(&y).norm_squared() / n as f64).sqrt());
-            chosen = j + 1;
-            error = err_of(&residual);
-            if error <= threshold {
-                break;
+            if j >= known {
+                // nalgebra's norm (as the one-threshold code had it), so both give the same bits.
+                curve.rms.push((nalgebra::DVector::from_column_slice(&y).norm_squared() / n as f64).sqrt());
+                curve.errors.push(sum * scale);
+                if sum * scale <= threshold {
+                    return j + 1;
+                }
             }
         }
-        let basis = self.vectors.columns(0, chosen).into_owned();
-        ClusterPca { mean, basis, coefficient_rms: rms, error }
+        curve.complete = true;
+        curve.errors.len() - 1
     }
 }
 
