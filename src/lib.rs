@@ -18,6 +18,7 @@
 #![forbid(unsafe_code)]
 
 pub mod animation;
+pub mod bench;
 pub mod codec;
 pub mod compare;
 pub mod deblock;

@@ -207,12 +207,43 @@ enum Command {
         #[arg(long, value_enum, default_value = "auto")]
         deblock: DeblockArg,
     },
+    /// Benchmark: encode and decode seconds, vertex-frames per second, peak memory, threads;
+    /// --decoders times Draco's and meshopt's decoders on the same animation; --scaling runs the large animation at 4 sizes.
+    Bench(BenchArgs),
     /// Write one of the animations the project generates (twisting_bar, waving_cloth, bending_tube).
     Sample {
         name: String,
         #[arg(short, long)]
         output: PathBuf,
     },
+}
+
+#[derive(clap::Args)]
+struct BenchArgs {
+    /// Files, or generated samples such as large-100000x200.
+    inputs: Vec<PathBuf>,
+    /// Also time draco_decoder and gltf-transform (meshopt) decoding the same animation.
+    #[arg(long)]
+    decoders: bool,
+    /// Run the large animation at several sizes (--size, default 4 sizes from 10^5 to 2·10^7 vertex-frames).
+    #[arg(long)]
+    scaling: bool,
+    /// A scaling size VERTICESxFRAMES (repeatable).
+    #[arg(long = "size", value_parser = coddyac::bench::parse_size)]
+    sizes: Vec<(usize, usize)>,
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Decode runs per input; the best is reported.
+    #[arg(long, default_value_t = 3)]
+    repeat: usize,
+    /// Scratch folder for --decoders.
+    #[arg(long)]
+    work: Option<PathBuf>,
+    /// Internal: decode this compressed file and print this process's peak memory as JSON.
+    #[arg(long, hide = true)]
+    decode_peak: Option<PathBuf>,
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -513,6 +544,23 @@ fn run(command: Command) -> Result<()> {
             let img = render::render_file(&req).map_err(|e| e.to_string())?;
             render::write_png(&img, &output).map_err(|e| e.to_string())?;
             println!("{} frame {frame} -> {} ({}×{})", input.display(), output.display(), size.0, size.1);
+            Ok(())
+        }
+        Command::Bench(a) => {
+            if let Some(p) = a.decode_peak {
+                println!("{}", coddyac::bench::decode_peak(&p)?);
+                return Ok(());
+            }
+            if a.inputs.is_empty() && !a.scaling {
+                return Err("bench: give input files (or sample names) or --scaling".into());
+            }
+            let req = coddyac::bench::Request { inputs: a.inputs, decoders: a.decoders, scaling: a.scaling, sizes: a.sizes, threads: a.threads, repeat: a.repeat, work: a.work, decode_peak: None };
+            let o = coddyac::bench::run(&req)?;
+            if a.json {
+                println!("{}", serde_json::to_string_pretty(&o).map_err(|e| e.to_string())?);
+            } else {
+                print!("{}", coddyac::bench::describe_outcome(&o));
+            }
             Ok(())
         }
         Command::Sample { name, output } => {

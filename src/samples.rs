@@ -18,8 +18,62 @@ pub fn generate(name: &str) -> Option<Animation> {
         "twisting_bar" => Some(twisting_bar()),
         "waving_cloth" => Some(waving_cloth()),
         "bending_tube" => Some(bending_tube()),
-        _ => None,
+        _ => parse_large(name).map(|(v, f)| large(v, f)),
     }
+}
+
+/// `large-<V>x<F>` (e.g. `large-100000x200`): the [`large`] animation of that size.
+fn parse_large(name: &str) -> Option<(usize, usize)> {
+    let (v, f) = name.strip_prefix("large-")?.split_once('x')?;
+    let (v, f) = (v.parse::<usize>().ok()?, f.parse::<usize>().ok()?);
+    // At least a 2 × 2 grid and two frames; at most what the codec accepts.
+    ((4..=1 << 24).contains(&v) && (2..=1 << 20).contains(&f) && (v as u64) * (f as u64) <= 1 << 28).then_some((v, f))
+}
+
+/// A large animation for benchmarks and scaling runs: a near-square sheet of about
+/// `vertices` vertices (an nx × ny grid, nx·ny ≤ `vertices`) over `frames` frames, with
+/// travelling waves of a few wavelengths across it, a slow twist and a breathing stretch,
+/// so that clustering and PCA see motion that varies across the mesh. Generated in memory,
+/// deterministic, and the per-vertex cost is constant: time and memory to make it grow
+/// linearly with vertices × frames.
+pub fn large(vertices: usize, frames: usize) -> Animation {
+    let nx = ((vertices as f64).sqrt().floor() as usize).max(2);
+    let ny = (vertices / nx).max(2);
+    let frames = frames.max(2);
+    let vertex_count = nx * ny;
+    let (width, height) = (2.0f32, 2.0 * ny as f32 / nx as f32);
+    let mut positions = Vec::with_capacity(vertex_count * frames * 3);
+    for f in 0..frames {
+        // A period of 100 frames whatever the length: long clips repeat, short ones see part of it.
+        let phase = 2.0 * PI * f as f32 / 100.0;
+        let twist = 0.4 * phase.sin();
+        let stretch = 1.0 + 0.05 * (2.0 * phase).sin();
+        for j in 0..ny {
+            let v = j as f32 / (ny - 1) as f32;
+            let y = height * v;
+            for i in 0..nx {
+                let u = i as f32 / (nx - 1) as f32;
+                let x = width * u;
+                let wave = 0.10 * u * (2.0 * PI * 3.0 * u - 2.0 * phase + 4.0 * v).sin()
+                    + 0.05 * v * (2.0 * PI * 2.0 * v + phase + 2.0 * u).sin()
+                    + 0.02 * (2.0 * PI * 5.0 * (u + v) - 3.0 * phase).sin();
+                let angle = twist * (u - 0.5);
+                let (sin, cos) = angle.sin_cos();
+                let yc = (y - 0.5 * height) * stretch;
+                positions.extend([x, yc * cos - wave * sin + 0.5 * height, yc * sin + wave * cos]);
+            }
+        }
+    }
+    let mut triangles = Vec::with_capacity(2 * (nx - 1) * (ny - 1));
+    for j in 0..ny - 1 {
+        for i in 0..nx - 1 {
+            let a = (j * nx + i) as u32;
+            let (b, c, d) = (a + 1, a + nx as u32, a + nx as u32 + 1);
+            triangles.push([a, b, d]);
+            triangles.push([a, d, c]);
+        }
+    }
+    animation(&format!("large-{vertex_count}x{frames}"), vertex_count, frames, positions, triangles)
 }
 
 fn animation(
@@ -235,6 +289,22 @@ mod tests {
             assert_eq!(generate(name).unwrap(), a, "{name}: not deterministic");
         }
         assert!(generate("no_such_sample").is_none());
+    }
+
+    #[test]
+    fn large_has_the_asked_size_and_is_a_clean_moving_sheet() {
+        let a = generate("large-1000x30").unwrap();
+        a.validate().unwrap();
+        // 31 × 32 = 992 ≤ 1000 vertices.
+        assert_eq!((a.vertex_count, a.frame_count), (31 * 32, 30));
+        assert_eq!(check_manifold(&a), 2 * (30 + 31));
+        assert_eq!(a, large(1000, 30), "not deterministic");
+        for f in 1..a.frame_count {
+            assert_ne!(a.frame(f), a.frame(f - 1));
+        }
+        for bad in ["large-", "large-10", "large-x5", "large-3x5", "large-100x1", "large-100000000x100000"] {
+            assert!(generate(bad).is_none(), "{bad}");
+        }
     }
 
     #[test]

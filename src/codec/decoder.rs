@@ -10,7 +10,9 @@ use super::features::{self, FeatureModels, SegmentGeometry};
 use super::layout;
 use super::stream::{self, tag, tag_name, ByteReader, Section};
 use super::{segments, Decoded, Header, Limits};
+use super::DecodeTimes;
 use crate::animation::{Animation, Source};
+use std::time::Instant;
 
 fn expect<'a>(sections: &[Section<'a>], i: usize, t: [u8; 4]) -> Result<Section<'a>, CodecError> {
     match sections.get(i) {
@@ -32,6 +34,18 @@ fn limit(section: &Section, what: &'static str, value: u64, max: u64) -> Result<
 }
 
 pub fn decode(bytes: &[u8], limits: &Limits) -> Result<Decoded, CodecError> {
+    decode_timed(bytes, limits).map(|(d, _)| d)
+}
+
+/// [`decode`] with the wall-clock time of each stage (for benchmarks).
+pub fn decode_timed(bytes: &[u8], limits: &Limits) -> Result<(Decoded, DecodeTimes), CodecError> {
+    let mut times_of = DecodeTimes::default();
+    let mut clock = Instant::now();
+    let mut lap = |slot: &mut f64| {
+        let now = Instant::now();
+        *slot += (now - clock).as_secs_f64();
+        clock = now;
+    };
     let sections = stream::parse(bytes)?;
     let head = expect(&sections, 0, tag::HEADER)?;
     let mut r = ByteReader::new(&head, "HEAD");
@@ -117,6 +131,8 @@ pub fn decode(bytes: &[u8], limits: &Limits) -> Result<Decoded, CodecError> {
         return Err(cerr("connectivity data ends early".into()));
     }
 
+    lap(&mut times_of.connectivity);
+
     // Labels.
     let label_section = expect(&sections, 3, tag::LABELS)?;
     let mut dec = RangeDecoder::new(label_section.payload);
@@ -136,7 +152,25 @@ pub fn decode(bytes: &[u8], limits: &Limits) -> Result<Decoded, CodecError> {
     let mut feature_models = FeatureModels::default();
     let step = header.feature_step as f64;
     let steps = super::cluster_steps(step, &exponents);
-    let mut coded_positions = vec![0f32; coded * f * 3];
+    // Straight into the input layout: coded root vertex → the input vertices it stands for.
+    let mut count = vec![0u32; coded + 1];
+    let root_of_input: Vec<u32> =
+        (0..v).map(|i| features::root(&conn.predictors, coded_of_welded[welded_of[i] as usize] as usize) as u32).collect();
+    for &r in &root_of_input {
+        count[r as usize + 1] += 1;
+    }
+    for kk in 0..coded {
+        count[kk + 1] += count[kk];
+    }
+    let mut fill_at = count.clone();
+    let mut list = vec![0u32; v];
+    for (i, &r) in root_of_input.iter().enumerate() {
+        list[fill_at[r as usize] as usize] = i as u32;
+        fill_at[r as usize] += 1;
+    }
+    drop(fill_at);
+    let targets = super::Targets { offsets: count, list };
+    let mut positions = vec![0f32; v * f * 3];
     let mut members: Vec<Vec<usize>> = vec![Vec::new(); k];
     for kk in 0..coded {
         if !matches!(conn.predictors[kk], Predictor::CopyOf(_)) {
@@ -144,6 +178,7 @@ pub fn decode(bytes: &[u8], limits: &Limits) -> Result<Decoded, CodecError> {
         }
     }
     let parallelograms = features::parallelograms(coded, &conn.triangles);
+    lap(&mut times_of.labels);
     for range in segments(f, header.segment_frames as usize) {
         let dim = 3 * range.len();
         let mut bases: Vec<ClusterBasis> = Vec::with_capacity(k);
@@ -165,7 +200,9 @@ pub fn decode(bytes: &[u8], limits: &Limits) -> Result<Decoded, CodecError> {
                 ));
             }
         }
-        super::reconstruct(&bases, &members, &geometry.features, &steps, range.clone(), f, coded, &mut coded_positions);
+        lap(&mut times_of.entropy);
+        super::reconstruct(&bases, &members, &geometry.features, &steps, range.clone(), v, &targets, &mut positions);
+        lap(&mut times_of.reconstruction);
     }
     if basis_dec.overrun() {
         return Err(CodecError::corrupt("BASE", basis_section.offset, "basis data ends early"));
@@ -182,21 +219,12 @@ pub fn decode(bytes: &[u8], limits: &Limits) -> Result<Decoded, CodecError> {
         return Err(CodecError::corrupt("stream", sections[7].offset, format!("unexpected section {}", tag_name(sections[7].tag))));
     }
 
-    // Back to the input layout.
-    let mut positions = vec![0f32; v * f * 3];
-    for fr in 0..f {
-        for i in 0..v {
-            let kk = features::root(&conn.predictors, coded_of_welded[welded_of[i] as usize] as usize);
-            let src = (fr * coded + kk) * 3;
-            let dst = (fr * v + i) * 3;
-            positions[dst..dst + 3].copy_from_slice(&coded_positions[src..src + 3]);
-        }
-    }
     let mut input_labels = vec![0u32; v];
     for i in 0..v {
         input_labels[i] = labels[coded_of_welded[welded_of[i] as usize] as usize];
     }
-    Ok(Decoded {
+    lap(&mut times_of.layout);
+    let decoded = Decoded {
         animation: Animation {
             vertex_count: v,
             frame_count: f,
@@ -209,5 +237,6 @@ pub fn decode(bytes: &[u8], limits: &Limits) -> Result<Decoded, CodecError> {
         welded_of,
         welded_triangles,
         signalling,
-    })
+    };
+    Ok((decoded, times_of))
 }

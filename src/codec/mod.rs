@@ -81,6 +81,27 @@ impl Decoded {
     }
 }
 
+/// Wall-clock seconds of each decoding stage (see [`decode_timed`]).
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+pub struct DecodeTimes {
+    /// Container, header, times, welding map, Edgebreaker connectivity and corners.
+    pub connectivity: f64,
+    /// Cluster labels, step exponents, members and the parallelogram lists.
+    pub labels: f64,
+    /// Range decoding of the bases and feature vectors (with their prediction).
+    pub entropy: f64,
+    /// Feature vectors × basis, per cluster and segment.
+    pub reconstruction: f64,
+    /// DBLK section and the copy back to the input's vertex layout.
+    pub layout: f64,
+}
+
+impl DecodeTimes {
+    pub fn total(&self) -> f64 {
+        self.connectivity + self.labels + self.entropy + self.reconstruction + self.layout
+    }
+}
+
 /// Bytes of each section of a stream.
 #[derive(Clone, Debug, Default, Serialize, PartialEq)]
 pub struct SectionSizes {
@@ -106,6 +127,11 @@ pub fn encode_with_report(anim: &Animation, params: &Params) -> Result<Encoded, 
 /// Decodes a stream with the default limits.
 pub fn decode(bytes: &[u8]) -> Result<Decoded, CodecError> {
     decoder::decode(bytes, &Limits::default())
+}
+
+/// Decodes a stream with the default limits and reports the time of each stage.
+pub fn decode_timed(bytes: &[u8]) -> Result<(Decoded, DecodeTimes), CodecError> {
+    decoder::decode_timed(bytes, &Limits::default())
 }
 
 /// Decodes a stream with explicit limits.
@@ -147,50 +173,202 @@ pub(crate) fn segments(frames: usize, segment_frames: usize) -> impl Iterator<It
     (0..frames.div_ceil(s)).map(move |i| i * s..((i + 1) * s).min(frames))
 }
 
-/// Writes the decoded trajectories of one segment into `out` (frame-major over coded
-/// vertices): per cluster one matrix product, basis (D × N) times feature vectors (N × n).
-#[allow(clippy::too_many_arguments)]
+/// Where each coded vertex's trajectory goes in the input layout: input vertices `list[offsets[k]..offsets[k + 1]]`.
+pub(crate) struct Targets {
+    pub offsets: Vec<u32>,
+    pub list: Vec<u32>,
+}
+
+/// Vertices of one cluster handled together by the kernel: each basis column is loaded once
+/// for all of them (4 × 3F f64 outputs stay in L1 for segments up to a few hundred frames).
+const VERTEX_BLOCK: usize = 4;
+/// Frames scattered per parallel task into the input layout.
+const FRAME_TILE: usize = 8;
+
+/// Writes the decoded trajectories of one segment into `out`, the frames in the input's
+/// vertex layout (`v` vertices per frame): per cluster one matrix product, basis (D × N) times
+/// feature vectors (N × n), then a scatter of each trajectory to its input vertices.
+///
+/// Bit-identical to the plain loop `x = mean; for j in 0..N { x += (q_j·δ)·E_j }` of the first
+/// release (kept as `reconstruct_reference` in the tests): every output element is summed in
+/// the same order with the same operations (no fused multiply-add, which Rust never makes on
+/// its own), so every machine decodes the same bits. The speed comes from the loop nest:
+/// blocks of vertices share each column load, the inner loop over the column is contiguous and
+/// vectorises, and results go straight to the output as f32 (no f64 copy of the segment).
 pub(crate) fn reconstruct(
     bases: &[ClusterBasis],
     members: &[Vec<usize>],
     features: &[Vec<i32>],
     steps: &[f64],
     range: Range<usize>,
-    _frames: usize,
-    coded: usize,
+    v: usize,
+    targets: &Targets,
     out: &mut [f32],
 ) {
     use rayon::prelude::*;
-    // Plain loops in a fixed order (no run-time dispatched fused multiply-add), so that
-    // every machine decodes the same bits.
     let dim = 3 * range.len();
-    let blocks: Vec<Vec<f64>> = bases
+    // Per cluster the members' trajectories, vertex-major, as f32.
+    let blocks: Vec<Vec<f32>> = bases
         .par_iter()
         .zip(members.par_iter())
         .zip(steps.par_iter())
         .map(|((b, m), &step)| {
             let n = b.basis.ncols();
-            let mut t = vec![0f64; dim * m.len()];
-            for (i, &v) in m.iter().enumerate() {
-                let c: Vec<f64> = features[v].iter().map(|&q| q as f64 * step).collect();
-                let out = &mut t[i * dim..(i + 1) * dim];
-                out.copy_from_slice(&b.mean);
-                for j in 0..n {
-                    let col = b.basis.column(j);
-                    for (x, e) in out.iter_mut().zip(col.iter()) {
-                        *x += c[j] * e;
+            let basis = b.basis.as_slice();
+            let mut t = vec![0f32; dim * m.len()];
+            let mut acc = vec![0f64; dim * VERTEX_BLOCK];
+            let mut coef = vec![0f64; n * VERTEX_BLOCK];
+            for (chunk, dst) in m.chunks(VERTEX_BLOCK).zip(t.chunks_mut(dim * VERTEX_BLOCK)) {
+                let w = chunk.len();
+                for (a, &vtx) in chunk.iter().enumerate() {
+                    acc[a * dim..(a + 1) * dim].copy_from_slice(&b.mean);
+                    for j in 0..n {
+                        coef[a * n + j] = features[vtx].get(j).map_or(0.0, |&q| q as f64 * step);
                     }
+                }
+                for j in 0..n {
+                    let col = &basis[j * dim..(j + 1) * dim];
+                    if w == VERTEX_BLOCK {
+                        let (c0, c1, c2, c3) = (coef[j], coef[n + j], coef[2 * n + j], coef[3 * n + j]);
+                        let (a0, rest) = acc.split_at_mut(dim);
+                        let (a1, rest) = rest.split_at_mut(dim);
+                        let (a2, a3) = rest.split_at_mut(dim);
+                        for ((((e, x0), x1), x2), x3) in col.iter().zip(a0.iter_mut()).zip(a1.iter_mut()).zip(a2.iter_mut()).zip(a3.iter_mut()) {
+                            *x0 += c0 * e;
+                            *x1 += c1 * e;
+                            *x2 += c2 * e;
+                            *x3 += c3 * e;
+                        }
+                    } else {
+                        for a in 0..w {
+                            let c = coef[a * n + j];
+                            for (x, e) in acc[a * dim..(a + 1) * dim].iter_mut().zip(col) {
+                                *x += c * e;
+                            }
+                        }
+                    }
+                }
+                for (d, x) in dst.iter_mut().zip(&acc[..w * dim]) {
+                    *d = *x as f32;
                 }
             }
             t
         })
         .collect();
-    for (t, m) in blocks.iter().zip(members) {
-        for (i, &kk) in m.iter().enumerate() {
-            for (s, fr) in range.clone().enumerate() {
-                let dst = (fr * coded + kk) * 3;
-                for c in 0..3 {
-                    out[dst + c] = t[i * dim + 3 * s + c] as f32;
+    // Scatter to the input layout, a tile of frames per task (each task reads a short
+    // contiguous run of every trajectory and writes whole frames).
+    let first = range.start;
+    let frame_len = 3 * v;
+    out[first * frame_len..range.end * frame_len].par_chunks_mut(FRAME_TILE * frame_len).enumerate().for_each(|(tile, dst)| {
+        let s0 = tile * FRAME_TILE;
+        let frames = dst.len() / frame_len;
+        for (t, m) in blocks.iter().zip(members) {
+            for (i, &kk) in m.iter().enumerate() {
+                let src = &t[i * dim + 3 * s0..i * dim + 3 * (s0 + frames)];
+                let (a, b) = (targets.offsets[kk] as usize, targets.offsets[kk + 1] as usize);
+                for &inp in &targets.list[a..b] {
+                    let o = 3 * inp as usize;
+                    for s in 0..frames {
+                        dst[s * frame_len + o..s * frame_len + o + 3].copy_from_slice(&src[3 * s..3 * s + 3]);
+                    }
+                }
+            }
+        }
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::DMatrix;
+
+    /// The first release's reconstruction (plain loops, coded layout), the reference for bits.
+    fn reconstruct_reference(bases: &[ClusterBasis], members: &[Vec<usize>], features: &[Vec<i32>], steps: &[f64], range: Range<usize>, coded: usize, out: &mut [f32]) {
+        let dim = 3 * range.len();
+        for ((b, m), &step) in bases.iter().zip(members).zip(steps) {
+            let n = b.basis.ncols();
+            for &kk in m {
+                let c: Vec<f64> = features[kk].iter().map(|&q| q as f64 * step).collect();
+                let mut t = b.mean.clone();
+                for j in 0..n {
+                    for (x, e) in t.iter_mut().zip(b.basis.column(j).iter()) {
+                        *x += c[j] * e;
+                    }
+                }
+                for (s, fr) in range.clone().enumerate() {
+                    for c in 0..3 {
+                        out[(fr * coded + kk) * 3 + c] = t[3 * s + c] as f32;
+                    }
+                }
+            }
+        }
+    }
+
+    struct Lcg(u64);
+    impl Lcg {
+        fn next(&mut self) -> f64 {
+            self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (self.0 >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        }
+    }
+
+    #[test]
+    fn blocked_reconstruction_is_bit_identical_to_the_plain_loops() {
+        let mut r = Lcg(7);
+        // Cluster sizes with remainders modulo the vertex block; segments with remainders modulo the frame tile.
+        let sizes = [1usize, 3, 4, 9, 14];
+        let coded: usize = sizes.iter().sum();
+        let frames = 29;
+        let mut members = Vec::new();
+        let mut next = 0;
+        for &sz in &sizes {
+            members.push((next..next + sz).collect::<Vec<usize>>());
+            next += sz;
+        }
+        let steps: Vec<f64> = sizes.iter().map(|_| 1e-3 * (1.0 + r.next())).collect();
+        // Coded vertex k goes to input vertex coded - 1 - k (and vertex 0 also to one extra copy).
+        let v = coded + 1;
+        let mut offsets = vec![0u32];
+        let mut list = Vec::new();
+        for k in 0..coded {
+            list.push((coded - 1 - k) as u32);
+            if k == 0 {
+                list.push(coded as u32);
+            }
+            offsets.push(list.len() as u32);
+        }
+        let targets = Targets { offsets, list };
+        for segment in [0..11, 11..29, 0..29] {
+            let dim = 3 * segment.len();
+            let bases: Vec<ClusterBasis> = sizes
+                .iter()
+                .enumerate()
+                .map(|(c, _)| {
+                    let n = 1 + (c * 3) % 7;
+                    ClusterBasis {
+                        mean: (0..dim).map(|_| 10.0 * r.next()).collect(),
+                        basis: DMatrix::from_fn(dim, n, |_, _| r.next()),
+                        projector: DMatrix::zeros(n, dim),
+                    }
+                })
+                .collect();
+            let features: Vec<Vec<i32>> = (0..coded)
+                .map(|k| {
+                    let c = members.iter().position(|m| m.contains(&k)).unwrap();
+                    (0..bases[c].basis.ncols()).map(|_| (r.next() * 20000.0) as i32).collect()
+                })
+                .collect();
+            let mut reference = vec![0f32; coded * frames * 3];
+            reconstruct_reference(&bases, &members, &features, &steps, segment.clone(), coded, &mut reference);
+            let mut out = vec![f32::NAN; v * frames * 3];
+            reconstruct(&bases, &members, &features, &steps, segment.clone(), v, &targets, &mut out);
+            for fr in segment.clone() {
+                for k in 0..coded {
+                    let want = &reference[(fr * coded + k) * 3..(fr * coded + k) * 3 + 3];
+                    for inp in [coded - 1 - k].into_iter().chain((k == 0).then_some(coded)) {
+                        let got = &out[(fr * v + inp) * 3..(fr * v + inp) * 3 + 3];
+                        assert_eq!(got.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), want.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), "frame {fr} coded vertex {k}");
+                    }
                 }
             }
         }

@@ -12,7 +12,7 @@ use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-fn write_ply(path: &Path, positions: &[f32], triangles: &[[u32; 3]]) -> Result<(), CompareError> {
+pub(crate) fn write_ply(path: &Path, positions: &[f32], triangles: &[[u32; 3]]) -> Result<(), CompareError> {
     let v = positions.len() / 3;
     let mut out = format!(
         "ply\nformat binary_little_endian 1.0\nelement vertex {v}\nproperty float x\nproperty float y\nproperty float z\nelement face {}\nproperty list uchar int vertex_indices\nend_header\n",

@@ -8,7 +8,7 @@
 //! `rd_sted.svg/png`, `rd_kg.svg/png` and `report.md` (see [`report`], [`chart`]).
 
 mod chart;
-mod draco;
+pub(crate) mod draco;
 mod meshopt;
 pub mod nearest;
 mod ours;

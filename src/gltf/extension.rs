@@ -322,7 +322,11 @@ fn fill_floats(doc: &mut Document, accessor: usize, values: &[f32], target: Opti
     if a.get("componentType").and_then(Value::as_u64) != Some(FLOAT) {
         return Err(doc.err(format!("accessors[{accessor}]"), format!("{path}: the decoder fills FLOAT accessors only")));
     }
-    let bytes: Vec<u8> = values.iter().flat_map(|x| x.to_le_bytes()).collect();
+    // Sized up front: a flat_map collect would grow the vector many times.
+    let mut bytes = Vec::with_capacity(values.len() * 4);
+    for x in values {
+        bytes.extend_from_slice(&x.to_le_bytes());
+    }
     let view = doc.add_buffer_view(&bytes, target);
     if with_min_max {
         set_min_max(doc, accessor, values);
@@ -339,6 +343,12 @@ pub fn fill(doc: &mut Document, decoded: &[(StreamRef, Animation)]) -> Result<()
     let mut by_primitive: BTreeMap<(usize, usize), Vec<&(StreamRef, Animation)>> = BTreeMap::new();
     for d in decoded {
         by_primitive.entry((d.0.slots.mesh, d.0.slots.primitive)).or_default().push(d);
+    }
+    // The frames go to the end of buffer 0: room for all of them at once, so that the buffer
+    // is not reallocated (and briefly held twice) as it doubles.
+    let frame_bytes: usize = decoded.iter().map(|(_, a)| 4 * (a.positions.len() + 3 * a.triangles.len()) + 8 * a.frame_count).sum();
+    if let Some(b) = doc.buffers.first_mut() {
+        b.reserve(frame_bytes);
     }
     for ((m, p), list) in by_primitive {
         let path = format!("meshes[{m}].primitives[{p}]");
