@@ -317,19 +317,53 @@ pub fn streams(doc: &Document) -> Result<Vec<StreamRef>, GltfError> {
 }
 
 fn fill_floats(doc: &mut Document, accessor: usize, values: &[f32], target: Option<u32>, with_min_max: bool, path: &str) -> Result<(), GltfError> {
-    let n = doc.list("accessors").len();
-    let a = doc.list("accessors").get(accessor).ok_or_else(|| doc.err(path, format!("accessor {accessor} out of range ({n} accessors)")))?;
-    if a.get("componentType").and_then(Value::as_u64) != Some(FLOAT) {
-        return Err(doc.err(format!("accessors[{accessor}]"), format!("{path}: the decoder fills FLOAT accessors only")));
-    }
     // Sized up front: a flat_map collect would grow the vector many times.
     let mut bytes = Vec::with_capacity(values.len() * 4);
     for x in values {
         bytes.extend_from_slice(&x.to_le_bytes());
     }
-    let view = doc.add_buffer_view(&bytes, target);
-    if with_min_max {
-        set_min_max(doc, accessor, values);
+    fill_bytes(doc, accessor, &bytes, target, with_min_max.then(|| bounds(values)), path)
+}
+
+/// Coordinate-wise min and max of VEC3 values (zeros for none).
+fn bounds(values: &[f32]) -> ([f32; 3], [f32; 3]) {
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    for p in values.chunks_exact(3) {
+        for c in 0..3 {
+            lo[c] = lo[c].min(p[c]);
+            hi[c] = hi[c].max(p[c]);
+        }
+    }
+    if values.is_empty() {
+        (lo, hi) = ([0.0; 3], [0.0; 3]);
+    }
+    (lo, hi)
+}
+
+/// A morph target's deltas as little-endian bytes, with their bounds.
+fn delta_bytes(frame: &[f32], base: &[f32]) -> (Vec<u8>, [f32; 3], [f32; 3]) {
+    let d = deltas(frame, base);
+    let (lo, hi) = bounds(&d);
+    let mut bytes = Vec::with_capacity(d.len() * 4);
+    for x in &d {
+        bytes.extend_from_slice(&x.to_le_bytes());
+    }
+    (bytes, lo, hi)
+}
+
+/// Points a FLOAT accessor at new bytes (a new bufferView), with `min`/`max` when given.
+fn fill_bytes(doc: &mut Document, accessor: usize, bytes: &[u8], target: Option<u32>, min_max: Option<([f32; 3], [f32; 3])>, path: &str) -> Result<(), GltfError> {
+    let n = doc.list("accessors").len();
+    let a = doc.list("accessors").get(accessor).ok_or_else(|| doc.err(path, format!("accessor {accessor} out of range ({n} accessors)")))?;
+    if a.get("componentType").and_then(Value::as_u64) != Some(FLOAT) {
+        return Err(doc.err(format!("accessors[{accessor}]"), format!("{path}: the decoder fills FLOAT accessors only")));
+    }
+    let view = doc.add_buffer_view(bytes, target);
+    if let Some((lo, hi)) = min_max {
+        let a = accessor_mut(doc, accessor);
+        a.insert("min".into(), json!(lo));
+        a.insert("max".into(), json!(hi));
     }
     let a = accessor_mut(doc, accessor);
     a.insert("bufferView".into(), json!(view));
@@ -383,12 +417,23 @@ pub fn fill(doc: &mut Document, decoded: &[(StreamRef, Animation)]) -> Result<()
         for (s, a) in &list {
             let sl = &s.slots;
             let mut weights = vec![0f32; sl.frame_count * targets.len()];
+            let mut jobs = Vec::with_capacity(sl.frame_count);
             for k in 0..sl.frame_count {
                 let Some(t) = sl.target_of(k) else { continue };
                 let acc = *targets.get(t).ok_or_else(|| doc.err(&path, format!("firstTarget: target {t} out of range ({} targets)", targets.len())))?;
-                let delta = deltas(a.frame(k), &base_positions);
-                fill_floats(doc, acc, &delta, Some(ARRAY_BUFFER), true, &format!("{path}.targets[{t}]"))?;
-                weights[k * targets.len() + t] = 1.0;
+                jobs.push((k, t, acc));
+            }
+            // Deltas, their bytes and bounds in parallel, a few frames per thread at a time
+            // (bounded extra memory); appended in frame order, so the file is the same for any
+            // thread count.
+            let chunk = 4 * rayon::current_num_threads().max(1);
+            for group in jobs.chunks(chunk) {
+                use rayon::prelude::*;
+                let done: Vec<(Vec<u8>, [f32; 3], [f32; 3])> = group.par_iter().map(|&(k, _, _)| delta_bytes(a.frame(k), &base_positions)).collect();
+                for (&(k, t, acc), (bytes, lo, hi)) in group.iter().zip(done) {
+                    fill_bytes(doc, acc, &bytes, Some(ARRAY_BUFFER), Some((lo, hi)), &format!("{path}.targets[{t}]"))?;
+                    weights[k * targets.len() + t] = 1.0;
+                }
             }
             let output = doc.json["animations"][sl.animation]["samplers"][sl.sampler]["output"].as_u64().unwrap_or(u64::MAX) as usize;
             if output >= doc.list("accessors").len() {
