@@ -51,8 +51,9 @@ fn subject(name: String, anim: Animation, glb: Vec<u8>, encoder_stages: bool) ->
         doc,
         input_bytes: glb.len() as u64,
     };
-    let stream = codec::encode(&anim, &Params::default()).expect("encodes");
-    let compressed = coddyac::pipeline::encode(&loaded, &Params::default(), &name).expect("encodes").0.to_glb().expect("GLB");
+    let compressed = coddyac::bench::compress(&loaded, &Params::default(), &name).expect("encodes");
+    let cdoc = Document::from_slice(&compressed, None, &name).expect("compressed GLB reads back");
+    let stream = extension::streams(&cdoc).expect("streams").remove(0).bytes;
     Subject { name, anim, glb, compressed, stream, encoder_stages }
 }
 

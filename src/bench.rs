@@ -66,8 +66,9 @@ pub struct FileBench {
     pub load_seconds: f64,
     /// The codec's encoder alone, summed over the items.
     pub encode_seconds: f64,
-    /// What `coddyac encode` does after loading: encoder, its report's decodes and metrics, GLB.
-    pub encode_command_seconds: f64,
+    /// What `coddyac encode` does after loading: encoder, its report's decodes and metrics, GLB
+    /// (`None` in the scaling run, which builds the file without the report: [`compress`]).
+    pub encode_command_seconds: Option<f64>,
     pub encode_vertex_frames_per_second: f64,
     pub encode_peak_rss_bytes: Option<u64>,
     pub stream_bytes: u64,
@@ -94,13 +95,15 @@ pub struct FileBench {
 #[derive(Clone, Debug)]
 pub struct BenchOptions {
     pub params: Params,
+    /// Time the whole encode command too (else the compressed file comes from [`compress`]).
+    pub whole_command: bool,
     /// Decode runs; the best is reported.
     pub repeat: usize,
 }
 
 impl Default for BenchOptions {
     fn default() -> Self {
-        BenchOptions { params: Params::default(), repeat: 3 }
+        BenchOptions { params: Params::default(), whole_command: true, repeat: 3 }
     }
 }
 
@@ -189,6 +192,28 @@ pub fn decode_peak(path: &Path) -> Result<serde_json::Value, String> {
     Ok(serde_json::json!({"file": path, "seconds": seconds, "output_bytes": glb.len(), "vertex_frames": vf, "peak_rss_bytes": peak_rss()}))
 }
 
+/// The compressed file as `coddyac encode` writes it, without the report's extra decodes and
+/// metrics (one decode per item, default deblocking, for the accessors' bounds): for the
+/// scaling run, where the full command would dominate the run time.
+pub fn compress(loaded: &Loaded, params: &Params, file: &str) -> Result<Vec<u8>, pipeline::Error> {
+    let cerr = |source| pipeline::Error::Codec { file: file.to_string(), source };
+    let mut doc = pipeline::to_per_frame(loaded)?;
+    let slots = extension::locate(&doc, &loaded.items)?;
+    let mut streams = Vec::new();
+    let mut decoded = Vec::new();
+    for (_, a) in &loaded.items {
+        let bytes = codec::encode(a, params).map_err(cerr)?;
+        let mut d = codec::decode(&bytes).map_err(cerr)?;
+        pipeline::deblock_decoded(&mut d, None, &DeblockParams::default(), file)?;
+        streams.push(bytes);
+        decoded.push(d.animation);
+    }
+    let attachments: Vec<extension::Attachment> =
+        slots.into_iter().zip(streams).zip(&decoded).map(|((slots, stream), decoded)| extension::Attachment { slots, stream, decoded }).collect();
+    extension::attach(&mut doc, &attachments)?;
+    Ok(doc.to_glb()?)
+}
+
 /// Benchmarks one input file: load, encode (codec alone and the whole command), decode.
 pub fn bench_file(path: &Path, opts: &BenchOptions) -> Result<FileBench, pipeline::Error> {
     let file = path.display().to_string();
@@ -233,8 +258,11 @@ fn bench_loaded(loaded: Loaded, file: &str, load_seconds: f64, opts: &BenchOptio
     let encode_peak_rss_bytes = peak_rss();
     // The whole encode command after loading.
     let t = Instant::now();
-    let compressed = pipeline::encode(&loaded, &opts.params, file)?.0.to_glb()?;
-    let encode_command_seconds = t.elapsed().as_secs_f64();
+    let (compressed, encode_command_seconds) = if opts.whole_command {
+        (pipeline::encode(&loaded, &opts.params, file)?.0.to_glb()?, Some(t.elapsed().as_secs_f64()))
+    } else {
+        (compress(&loaded, &opts.params, file)?, None)
+    };
     drop(loaded);
 
     // Decode from a state that holds only the compressed bytes.
@@ -309,6 +337,11 @@ pub struct DecoderComparison {
     pub draco_seconds: Option<f64>,
     /// The same number of `draco_decoder` runs on a one-triangle file: process start-up and exit.
     pub draco_startup_seconds: Option<f64>,
+    /// Draco's decoder as a library call (PyPI DracoPy, `tools/draco-decode-time.py`): every
+    /// frame's .drc decoded in one process, files read beforehand, on one thread. `None`
+    /// where python3 with DracoPy is not installed.
+    pub dracopy_seconds: Option<f64>,
+    pub dracopy_over_ours: Option<f64>,
     pub draco_bytes: Option<u64>,
     /// `gltf-transform copy` of gltfpack's `-cc -kv` file (decodes meshopt; Node start-up included).
     pub meshopt_seconds: Option<f64>,
@@ -344,6 +377,17 @@ fn best_of<E>(repeat: usize, mut f: impl FnMut() -> Result<(), E>) -> Result<f64
 fn run_all(tool: &Path, jobs: &[Vec<&OsStr>], what: &str) -> Result<(), CompareError> {
     use rayon::prelude::*;
     jobs.par_iter().try_for_each(|args| compare::run_tool(tool, args, what))
+}
+
+/// Seconds DracoPy takes to decode `files` in one process (see `tools/draco-decode-time.py`).
+fn dracopy_time(files: &[PathBuf], repeat: usize) -> Option<f64> {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/draco-decode-time.py");
+    let out = std::process::Command::new("python3").arg(&script).arg("--repeat").arg(repeat.max(1).to_string()).args(files).output().ok()?;
+    if !out.status.success() {
+        return None;
+    }
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).ok()?;
+    v.get("seconds")?.as_f64()
 }
 
 /// Times our decoder, `draco_decoder` on the per-frame Draco files and glTF-Transform's
@@ -389,7 +433,7 @@ fn compare_in(input: &Path, file: &str, dir: &Path, tools: &Tools, repeat: usize
     let write_frames = write_frames_seconds(&decoded_frames, repeat);
 
     // Draco, every frame its own mesh, at the compare report's middle setting.
-    let (mut draco_seconds, mut draco_startup_seconds, mut draco_bytes) = (None, None, None);
+    let (mut draco_seconds, mut draco_startup_seconds, mut draco_bytes, mut dracopy_seconds) = (None, None, None, None);
     match (&tools.draco_encoder, &tools.draco_decoder) {
         (Some(enc), Some(dec)) => {
             let ply: Vec<PathBuf> = (0..frames).map(|f| dir.join(format!("f{f:05}.ply"))).collect();
@@ -404,6 +448,10 @@ fn compare_in(input: &Path, file: &str, dir: &Path, tools: &Tools, repeat: usize
             draco_bytes = Some(drc.iter().map(|p| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0)).sum());
             let jobs: Vec<Vec<&OsStr>> = (0..frames).map(|f| vec!["-i".as_ref(), drc[f].as_os_str(), "-o".as_ref(), out[f].as_os_str()]).collect();
             draco_seconds = Some(best_of(repeat, || run_all(dec, &jobs, file))?);
+            dracopy_seconds = dracopy_time(&drc, repeat);
+            if dracopy_seconds.is_none() {
+                notes.push("DracoPy (pip install DracoPy numpy) not found: no library-call Draco figure".into());
+            }
             // Start-up: the same number of runs on one triangle.
             let tiny = dir.join("tiny.ply");
             let tiny_drc = dir.join("tiny.drc");
@@ -461,6 +509,8 @@ fn compare_in(input: &Path, file: &str, dir: &Path, tools: &Tools, repeat: usize
         ours_no_deblock_seconds,
         draco_seconds,
         draco_startup_seconds,
+        dracopy_seconds,
+        dracopy_over_ours: over(dracopy_seconds),
         draco_bytes,
         meshopt_seconds,
         meshopt_startup_seconds,
@@ -489,8 +539,9 @@ pub struct ScalingRow {
     pub decode_dominant_stage: String,
 }
 
-/// Default sizes: 10⁵ to 2·10⁷ vertex-frames, the largest being the ~100k × 200 animation.
-pub const SCALING_SIZES: &[(usize, usize)] = &[(5_000, 20), (10_000, 100), (50_000, 100), (100_000, 200)];
+/// Default sizes: 10⁵ to 10⁷ vertex-frames at 100 frames (the basis size, and so the cost per
+/// vertex-frame, depends on the clip's length: fixing it shows how cost grows with the mesh).
+pub const SCALING_SIZES: &[(usize, usize)] = &[(1_000, 100), (10_000, 100), (50_000, 100), (100_000, 100)];
 
 /// Runs [`bench_animation`] on [`crate::samples::large`] at each size.
 pub fn scaling(sizes: &[(usize, usize)], opts: &BenchOptions) -> Result<Vec<ScalingRow>, pipeline::Error> {
@@ -499,7 +550,7 @@ pub fn scaling(sizes: &[(usize, usize)], opts: &BenchOptions) -> Result<Vec<Scal
         let anim = crate::samples::large(v, f);
         let name = format!("large-{}x{}", anim.vertex_count, anim.frame_count);
         let (vertices, frames) = (anim.vertex_count, anim.frame_count);
-        let bench = bench_animation(&anim, &name, opts)?;
+        let bench = bench_animation(&anim, &name, &BenchOptions { whole_command: false, ..opts.clone() })?;
         drop(anim);
         let mvf = bench.vertex_frames as f64 / 1e6;
         let st = &bench.decode_stages;
@@ -535,14 +586,14 @@ fn mib(b: Option<u64>) -> String {
 pub fn describe(b: &FileBench) -> String {
     let st = &b.decode_stages;
     format!(
-        "{}: {} vertex-frames ({} vertices), {} thread(s)\n  encode {:.3} s codec ({:.2} M vertex-frames/s), {:.3} s whole command, peak RSS {} ({:.2}× the float32 frames)\n  decode {:.3} s ({:.2} M vertex-frames/s; {:.1}× writing the float32 frames, {:.4} s), peak RSS {} ({:.2}× the float32 frames)\n  decode stages: parse {:.4}, connectivity {:.4}, labels {:.4}, entropy {:.4}, reconstruction {:.4}, layout {:.4}, deblock {:.4}, write {:.4} s\n  stream {} bytes, compressed file {} bytes",
+        "{}: {} vertex-frames ({} vertices), {} thread(s)\n  encode {:.3} s codec ({:.2} M vertex-frames/s), {} whole command, peak RSS {} ({:.2}× the float32 frames)\n  decode {:.3} s ({:.2} M vertex-frames/s; {:.1}× writing the float32 frames, {:.4} s), peak RSS {} ({:.2}× the float32 frames)\n  decode stages: parse {:.4}, connectivity {:.4}, labels {:.4}, entropy {:.4}, reconstruction {:.4}, layout {:.4}, deblock {:.4}, write {:.4} s\n  stream {} bytes, compressed file {} bytes",
         b.file,
         b.vertex_frames,
         b.vertices,
         b.threads,
         b.encode_seconds,
         b.encode_vertex_frames_per_second / 1e6,
-        b.encode_command_seconds,
+        secs(b.encode_command_seconds),
         mib(b.encode_peak_rss_bytes),
         b.encode_peak_over_float32.unwrap_or(f64::NAN),
         b.decode_seconds,
@@ -654,9 +705,9 @@ pub fn describe_outcome(o: &Outcome) -> String {
     }
     for d in &o.decoders {
         s += &format!(
-            "{} ({} vertices × {} frames): ours {:.3} s ({:.3} s without deblocking; writing the float32 frames {:.4} s), draco_decoder {} (start-up {}), gltf-transform copy of gltfpack {} (start-up {})\n  draco/ours {} ({} without start-up), meshopt/ours {} ({} without start-up)\n",
+            "{} ({} vertices × {} frames): ours {:.3} s ({:.3} s without deblocking; writing the float32 frames {:.4} s), DracoPy {} ({}), draco_decoder {} (start-up {}), gltf-transform copy of gltfpack {} (start-up {})\n  draco/ours {} ({} without start-up), meshopt/ours {} ({} without start-up)\n",
             d.file, d.vertices, d.frames, d.ours_seconds, d.ours_no_deblock_seconds, d.write_frames_seconds,
-            secs(d.draco_seconds), secs(d.draco_startup_seconds), secs(d.meshopt_seconds), secs(d.meshopt_startup_seconds),
+            secs(d.dracopy_seconds), times(d.dracopy_over_ours), secs(d.draco_seconds), secs(d.draco_startup_seconds), secs(d.meshopt_seconds), secs(d.meshopt_startup_seconds),
             times(d.draco_over_ours), times(d.draco_minus_startup_over_ours), times(d.meshopt_over_ours), times(d.meshopt_minus_startup_over_ours),
         );
     }

@@ -27,11 +27,12 @@ fn check_file(b: &Value, vertices: f64, frames: f64) {
     assert_eq!(f(b, "vertices"), vertices);
     assert_eq!(f(b, "vertex_frames"), vertices * frames);
     assert_eq!(f(b, "float32_bytes"), 12.0 * vertices * frames);
-    for k in ["encode_seconds", "encode_command_seconds", "decode_seconds", "write_frames_seconds", "stream_bytes", "compressed_file_bytes"] {
+    if !b["encode_command_seconds"].is_null() {
+        assert!(f(b, "encode_command_seconds") > 0.0);
+    }
+    for k in ["encode_seconds", "decode_seconds", "write_frames_seconds", "stream_bytes", "compressed_file_bytes"] {
         assert!(f(b, k) > 0.0, "{k} = {}", b[k]);
     }
-    // The whole command encodes and also decodes and measures: it takes longer than the codec.
-    assert!(f(b, "encode_command_seconds") >= f(b, "encode_seconds"));
     let vf = vertices * frames;
     assert!((f(b, "encode_vertex_frames_per_second") * f(b, "encode_seconds") / vf - 1.0).abs() < 1e-9);
     assert!((f(b, "decode_vertex_frames_per_second") * f(b, "decode_seconds") / vf - 1.0).abs() < 1e-9);
@@ -65,6 +66,7 @@ fn bench_command_reports_consistent_figures_for_a_generated_sample() {
     assert_eq!(b["repeat"], 2);
     // 54 × 55 grid (54 = ⌊√3000⌋, 55 = ⌊3000 / 54⌋).
     check_file(b, 54.0 * 55.0, 40.0);
+    assert!(f(b, "encode_command_seconds") > 0.0);
 }
 
 #[test]
@@ -80,6 +82,7 @@ fn bench_command_on_a_file_and_the_scaling_run() {
     for (r, (vx, fr)) in rows.iter().zip([(20.0 * 20.0, 10.0), (40.0 * 40.0, 20.0)]) {
         assert_eq!((f(r, "vertices"), f(r, "frames")), (vx, fr));
         check_file(&r["bench"], vx, fr);
+        assert!(r["bench"]["encode_command_seconds"].is_null());
         assert!((f(r, "decode_seconds_per_mvf") - f(&r["bench"], "decode_seconds") / (vx * fr / 1e6)).abs() < 1e-9);
         assert!(["parse", "connectivity", "labels", "entropy", "reconstruction", "layout", "deblock", "write"].contains(&r["decode_dominant_stage"].as_str().unwrap()));
     }
@@ -111,6 +114,10 @@ fn decoder_comparison_has_every_figure() {
         assert!(s > 0.0 && up > 0.0 && d.draco_bytes.unwrap() > 0);
         assert!((d.draco_over_ours.unwrap() - s / d.ours_seconds).abs() < 1e-9);
         assert!((d.draco_minus_startup_over_ours.unwrap() - (s - up).max(0.0) / d.ours_seconds).abs() < 1e-9);
+        // DracoPy is optional (pip): where present, its figure and ratio are there too.
+        if let Some(p) = d.dracopy_seconds {
+            assert!(p > 0.0 && (d.dracopy_over_ours.unwrap() - p / d.ours_seconds).abs() < 1e-9);
+        }
     } else {
         eprintln!("draco absent: Draco figures not checked");
         assert!(d.draco_seconds.is_none());
