@@ -1,14 +1,15 @@
 //! Criterion benchmarks of each codec stage on the shared animations (`../shared/data`:
 //! samba, crane, horse-gallop, pcow) and on the project's large animation
-//! (`samples::large`, `CODDYAC_BENCH_LARGE=VxF`, default 100000x200).
+//! (`samples::large`, `CODDYAC_BENCH_LARGE=VxF`, default 25000x200 so that `cargo bench` stays
+//! within a few minutes on 2 cores; `CODDYAC_BENCH_LARGE=100000x200` for the full ~100k × 200).
 //!
 //! Short settings (10 samples, 1 s warm-up, 3 s measurement) keep `cargo bench` within a few
 //! minutes on 2 cores. `CODDYAC_BENCH_FILES=samba,pcow` narrows the shared files (an empty
 //! value skips them); `CODDYAC_BENCH_LARGE=off` skips the large animation. The encoder-side
 //! stages (connectivity, clustering, PCA, basis and feature coding, entropy coding) are
 //! measured through the public API on the same inputs the encoder gives them; the large
-//! animation gets the decoder-side stages and clustering only (one full encode of it is
-//! timed by `coddyac bench --scaling` instead).
+//! animation gets the glTF read and the decoder-side stages only (whole encodes, and the
+//! encoder at every size, are timed by `coddyac bench` and `coddyac bench --scaling`).
 
 use coddyac::animation::Animation;
 use coddyac::codec::basis::{self, BasisModels};
@@ -70,7 +71,7 @@ fn subjects() -> Vec<Subject> {
         let anim = loaded.items[0].1.clone();
         out.push(subject(name.to_string(), anim, glb, true));
     }
-    let large = std::env::var("CODDYAC_BENCH_LARGE").unwrap_or_else(|_| "100000x200".into());
+    let large = std::env::var("CODDYAC_BENCH_LARGE").unwrap_or_else(|_| "25000x200".into());
     if large != "off" {
         let (v, f) = coddyac::bench::parse_size(&large).expect("CODDYAC_BENCH_LARGE is VxF");
         let anim = coddyac::samples::large(v, f);
@@ -118,8 +119,8 @@ fn stages(c: &mut Criterion) {
             })
         });
         let (rows, dim) = clustering_rows(a);
-        g.bench_function("clustering", |b| b.iter(|| black_box(kmeans_l1(&Trajectories { data: &rows, dim }, params.clusters, 40))));
         if s.encoder_stages {
+            g.bench_function("clustering", |b| b.iter(|| black_box(kmeans_l1(&Trajectories { data: &rows, dim }, params.clusters, 40))));
             let w = a.weld();
             let tris = w.triangles(&a.triangles);
             g.bench_function("connectivity_coding", |b| {
@@ -187,7 +188,6 @@ fn stages(c: &mut Criterion) {
                     black_box((0..values.len()).map(|_| m.decode_signed(&mut dec).unwrap_or(0)).fold(0i64, |s, v| s + v as i64))
                 })
             });
-            g.bench_function("encode_whole", |b| b.iter(|| black_box(codec::encode(a, &params).unwrap())));
         }
         // Decoding: the codec alone (entropy decoding, feature prediction, reconstruction).
         g.bench_function("decoding", |b| b.iter(|| black_box(codec::decode(&s.stream).unwrap())));
