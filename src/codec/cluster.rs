@@ -36,6 +36,19 @@ fn l1(a: &[f32], b: &[f32]) -> f64 {
         .sum()
 }
 
+/// [`l1`], or `None` as soon as its partial sum shows that the distance is above `bound`
+/// (or equal to it, unless `ties` count): partial sums only grow, so the answer is the same.
+fn l1_below(a: &[f32], b: &[f32], bound: f64, ties: bool) -> Option<f64> {
+    let mut sum = 0f64;
+    for (x, y) in a.chunks(64).zip(b.chunks(64)) {
+        sum += x.iter().zip(y).map(|(p, q)| (p - q).abs()).sum::<f32>() as f64;
+        if sum > bound || (sum == bound && !ties) {
+            return None;
+        }
+    }
+    Some(sum)
+}
+
 /// A small deterministic generator (SplitMix64).
 struct SplitMix(u64);
 
@@ -78,11 +91,20 @@ pub fn kmeans_l1(t: &Trajectories, k: usize, max_iterations: usize) -> Clusterin
             .into_par_iter()
             .map(|i| {
                 let row = t.row(i);
-                let mut best = (0u32, f64::INFINITY);
+                // The previous centre first: it is usually the nearest, and its distance
+                // lets the others stop early. The winner is the one an ascending scan with
+                // strict `<` picks (least distance, then least index).
+                let previous = labels[i];
+                let first = if (previous as usize) < k { previous as usize } else { 0 };
+                let mut best = (first as u32, l1(row, &centres[first * t.dim..(first + 1) * t.dim]));
                 for (c, centre) in centres.chunks(t.dim).enumerate() {
-                    let d = l1(row, centre);
-                    if d < best.1 {
-                        best = (c as u32, d);
+                    if c == first {
+                        continue;
+                    }
+                    if let Some(d) = l1_below(row, centre, best.1, (c as u32) < best.0) {
+                        if d < best.1 || (d == best.1 && (c as u32) < best.0) {
+                            best = (c as u32, d);
+                        }
                     }
                 }
                 best

@@ -286,7 +286,7 @@ mod tests {
 
     /// The first release's reconstruction (plain loops, coded layout), the reference for bits.
     fn reconstruct_reference(bases: &[ClusterBasis], members: &[Vec<usize>], features: &[Vec<i32>], steps: &[f64], range: Range<usize>, coded: usize, out: &mut [f32]) {
-        let dim = 3 * range.len();
+        let _dim = 3 * range.len();
         for ((b, m), &step) in bases.iter().zip(members).zip(steps) {
             let n = b.basis.ncols();
             for &kk in m {

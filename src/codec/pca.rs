@@ -163,7 +163,7 @@ fn centred_error(rows: &[f32], dim: usize, mean: &[f64], edge_length: f64) -> f6
     sum * scale
 }
 
-/// S·e in the fixed summation order of [`product`] (over D, in order).
+/// S·e in a fixed summation order (over D, in order).
 fn coefficients(s: &DMatrix<f64>, e: &nalgebra::DVectorView<f64>) -> Vec<f64> {
     let (n, dim) = s.shape();
     let mut y = vec![0f64; n];
@@ -231,40 +231,60 @@ fn principal_directions(s: &DMatrix<f64>, m: usize) -> (Vec<f64>, DMatrix<f64>) 
     (values, vectors)
 }
 
-/// `a · b` (or `aᵀ · b` with `transpose_a`) by plain loops in a fixed order: BLAS-style
-/// kernels pick fused multiply-adds at run time, and the encoder's output must not
-/// depend on the machine.
-fn product(a: &DMatrix<f64>, b: &DMatrix<f64>, transpose_a: bool) -> DMatrix<f64> {
-    let (rows, inner) = if transpose_a { (a.ncols(), a.nrows()) } else { (a.nrows(), a.ncols()) };
-    let cols = b.ncols();
-    let mut out = DMatrix::zeros(rows, cols);
-    for j in 0..cols {
-        let bj = b.column(j);
-        for k in 0..inner {
-            let x = bj[k];
-            if transpose_a {
-                let ak = a.row(k);
-                for i in 0..rows {
-                    out[(i, j)] += ak[i] * x;
+/// SᵀS (`columns`) or SSᵀ, symmetric, by plain loops in a fixed order: BLAS-style kernels
+/// pick fused multiply-adds at run time, and the encoder's output must not depend on the
+/// machine. Each entry is one dot product of two contiguous columns summed in index order
+/// (the order of the first release's loops, so the same bits); the lower triangle mirrors
+/// the upper (x·y = y·x in IEEE arithmetic); columns in parallel.
+fn gram(s: &DMatrix<f64>, columns: bool) -> DMatrix<f64> {
+    use rayon::prelude::*;
+    let t;
+    let m = if columns {
+        s
+    } else {
+        t = s.transpose();
+        &t
+    };
+    let size = m.ncols();
+    let upper: Vec<Vec<f64>> = (0..size)
+        .into_par_iter()
+        .map(|j| {
+            let column = |c: usize| &m.as_slice()[c * m.nrows()..(c + 1) * m.nrows()];
+            let cj = column(j);
+            let mut out = vec![0f64; j + 1];
+            // Eight entries at a time: eight independent sums (each still in index order)
+            // that the compiler can keep in vector lanes.
+            const W: usize = 8;
+            let mut i0 = 0;
+            while i0 + W <= j + 1 {
+                let cs: [&[f64]; W] = std::array::from_fn(|l| column(i0 + l));
+                let mut acc = [0f64; W];
+                for (k, &y) in cj.iter().enumerate() {
+                    for l in 0..W {
+                        acc[l] += cs[l][k] * y;
+                    }
                 }
-            } else {
-                let ak = a.column(k);
-                for i in 0..rows {
-                    out[(i, j)] += ak[i] * x;
-                }
+                out[i0..i0 + W].copy_from_slice(&acc);
+                i0 += W;
             }
+            for (i, o) in out.iter_mut().enumerate().skip(i0) {
+                let mut acc = 0.0;
+                for (x, y) in column(i).iter().zip(cj) {
+                    acc += x * y;
+                }
+                *o = acc;
+            }
+            out
+        })
+        .collect();
+    let mut out = DMatrix::zeros(size, size);
+    for (j, col) in upper.iter().enumerate() {
+        for (i, &v) in col.iter().enumerate() {
+            out[(i, j)] = v;
+            out[(j, i)] = v;
         }
     }
     out
-}
-
-/// SᵀS (`columns`) or SSᵀ, symmetric, by plain loops (see [`product`]).
-fn gram(s: &DMatrix<f64>, columns: bool) -> DMatrix<f64> {
-    if columns {
-        product(s, s, true)
-    } else {
-        product(&s.transpose(), &s.transpose(), true)
-    }
 }
 
 fn descending(v: &DVector<f64>) -> Vec<usize> {
