@@ -555,9 +555,12 @@ fn run(command: Command) -> Result<()> {
             let mode = if no_deblock { Some(DeblockMode::Off) } else { deblock.mode() };
             let doc = Document::load(&input).map_err(|e| e.to_string())?;
             let (out, streams) = pipeline::decode(&doc, mode, &DeblockParams::default()).map_err(|e| e.to_string())?;
+            // The frames are in `out` now: free them and the input before writing.
+            let stream_count = streams.len();
+            drop((streams, doc));
             save(&out, &output, &[&input])?;
             let how = mode.map_or("auto (signalled where flagged, else paper)".to_string(), |m| format!("{m:?}").to_lowercase());
-            println!("{} -> {}: {} stream(s) decoded, deblocking {how}, {:.2}s", input.display(), output.display(), streams.len(), t.elapsed().as_secs_f64());
+            println!("{} -> {}: {} stream(s) decoded, deblocking {how}, {:.2}s", input.display(), output.display(), stream_count, t.elapsed().as_secs_f64());
             Ok(())
         }
         Command::Roundtrip { input, output, quality, read, report, json } => {

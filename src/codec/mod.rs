@@ -186,6 +186,8 @@ pub(crate) struct Targets {
 const VERTEX_BLOCK: usize = 4;
 /// Frames scattered per parallel task into the input layout.
 const FRAME_TILE: usize = 8;
+/// Frames reconstructed at a time (a multiple of [`FRAME_TILE`]).
+const RECONSTRUCT_WINDOW: usize = 32;
 
 /// Writes the decoded trajectories of one segment into `out`, the frames in the input's
 /// vertex layout (`v` vertices per frame): per cluster one matrix product, basis (D × N) times
@@ -209,74 +211,81 @@ pub(crate) fn reconstruct(
 ) {
     use rayon::prelude::*;
     let dim = 3 * range.len();
-    // Per cluster the members' trajectories, vertex-major, as f32.
-    let blocks: Vec<Vec<f32>> = bases
-        .par_iter()
-        .zip(members.par_iter())
-        .zip(steps.par_iter())
-        .map(|((b, m), &step)| {
-            let n = b.basis.ncols();
-            let basis = b.basis.as_slice();
-            let mut t = vec![0f32; dim * m.len()];
-            let mut acc = vec![0f64; dim * VERTEX_BLOCK];
-            let mut coef = vec![0f64; n * VERTEX_BLOCK];
-            for (chunk, dst) in m.chunks(VERTEX_BLOCK).zip(t.chunks_mut(dim * VERTEX_BLOCK)) {
-                let w = chunk.len();
-                for (a, &vtx) in chunk.iter().enumerate() {
-                    acc[a * dim..(a + 1) * dim].copy_from_slice(&b.mean);
-                    for j in 0..n {
-                        coef[a * n + j] = features[vtx].get(j).map_or(0.0, |&q| q as f64 * step);
-                    }
-                }
-                for j in 0..n {
-                    let col = &basis[j * dim..(j + 1) * dim];
-                    if w == VERTEX_BLOCK {
-                        let (c0, c1, c2, c3) = (coef[j], coef[n + j], coef[2 * n + j], coef[3 * n + j]);
-                        let (a0, rest) = acc.split_at_mut(dim);
-                        let (a1, rest) = rest.split_at_mut(dim);
-                        let (a2, a3) = rest.split_at_mut(dim);
-                        for ((((e, x0), x1), x2), x3) in col.iter().zip(a0.iter_mut()).zip(a1.iter_mut()).zip(a2.iter_mut()).zip(a3.iter_mut()) {
-                            *x0 += c0 * e;
-                            *x1 += c1 * e;
-                            *x2 += c2 * e;
-                            *x3 += c3 * e;
+    let frame_len = 3 * v;
+    // A window of frames at a time, so that the per-cluster blocks hold a window of every
+    // trajectory rather than all of it (memory: the output plus a window). Each output
+    // value is still mean + Σ_j c_j e_j summed over j in order: the same bits.
+    for window in range.clone().step_by(RECONSTRUCT_WINDOW) {
+        let wr = window..(window + RECONSTRUCT_WINDOW).min(range.end);
+        let o = 3 * (wr.start - range.start);
+        let dl = 3 * wr.len();
+        // Per cluster the members' trajectories over the window, vertex-major, as f32.
+        let blocks: Vec<Vec<f32>> = bases
+            .par_iter()
+            .zip(members.par_iter())
+            .zip(steps.par_iter())
+            .map(|((b, m), &step)| {
+                let n = b.basis.ncols();
+                let basis = b.basis.as_slice();
+                let mut t = vec![0f32; dl * m.len()];
+                let mut acc = vec![0f64; dl * VERTEX_BLOCK];
+                let mut coef = vec![0f64; n * VERTEX_BLOCK];
+                for (chunk, dst) in m.chunks(VERTEX_BLOCK).zip(t.chunks_mut(dl * VERTEX_BLOCK)) {
+                    let w = chunk.len();
+                    for (a, &vtx) in chunk.iter().enumerate() {
+                        acc[a * dl..(a + 1) * dl].copy_from_slice(&b.mean[o..o + dl]);
+                        for j in 0..n {
+                            coef[a * n + j] = features[vtx].get(j).map_or(0.0, |&q| q as f64 * step);
                         }
-                    } else {
-                        for a in 0..w {
-                            let c = coef[a * n + j];
-                            for (x, e) in acc[a * dim..(a + 1) * dim].iter_mut().zip(col) {
-                                *x += c * e;
+                    }
+                    for j in 0..n {
+                        let col = &basis[j * dim + o..j * dim + o + dl];
+                        if w == VERTEX_BLOCK {
+                            let (c0, c1, c2, c3) = (coef[j], coef[n + j], coef[2 * n + j], coef[3 * n + j]);
+                            let (a0, rest) = acc.split_at_mut(dl);
+                            let (a1, rest) = rest.split_at_mut(dl);
+                            let (a2, a3) = rest.split_at_mut(dl);
+                            for ((((e, x0), x1), x2), x3) in col.iter().zip(a0.iter_mut()).zip(a1.iter_mut()).zip(a2.iter_mut()).zip(a3.iter_mut()) {
+                                *x0 += c0 * e;
+                                *x1 += c1 * e;
+                                *x2 += c2 * e;
+                                *x3 += c3 * e;
+                            }
+                        } else {
+                            for a in 0..w {
+                                let c = coef[a * n + j];
+                                for (x, e) in acc[a * dl..(a + 1) * dl].iter_mut().zip(col) {
+                                    *x += c * e;
+                                }
                             }
                         }
                     }
+                    for (d, x) in dst.iter_mut().zip(&acc[..w * dl]) {
+                        *d = *x as f32;
+                    }
                 }
-                for (d, x) in dst.iter_mut().zip(&acc[..w * dim]) {
-                    *d = *x as f32;
-                }
-            }
-            t
-        })
-        .collect();
-    // Scatter to the input layout, a tile of frames per task (each task reads a short
-    // contiguous run of every trajectory and writes whole frames).
-    let first = range.start;
-    let frame_len = 3 * v;
-    out[first * frame_len..range.end * frame_len].par_chunks_mut(FRAME_TILE * frame_len).enumerate().for_each(|(tile, dst)| {
-        let s0 = tile * FRAME_TILE;
-        let frames = dst.len() / frame_len;
-        for (t, m) in blocks.iter().zip(members) {
-            for (i, &kk) in m.iter().enumerate() {
-                let src = &t[i * dim + 3 * s0..i * dim + 3 * (s0 + frames)];
-                let (a, b) = (targets.offsets[kk] as usize, targets.offsets[kk + 1] as usize);
-                for &inp in &targets.list[a..b] {
-                    let o = 3 * inp as usize;
-                    for s in 0..frames {
-                        dst[s * frame_len + o..s * frame_len + o + 3].copy_from_slice(&src[3 * s..3 * s + 3]);
+                t
+            })
+            .collect();
+        // Scatter to the input layout, a tile of frames per task (each task reads a short
+        // contiguous run of every trajectory and writes whole frames).
+        out[wr.start * frame_len..wr.end * frame_len].par_chunks_mut(FRAME_TILE * frame_len).enumerate().for_each(|(tile, dst)| {
+            let s0 = tile * FRAME_TILE;
+            let frames = dst.len() / frame_len;
+            for (t, m) in blocks.iter().zip(members) {
+                for (i, &kk) in m.iter().enumerate() {
+                    let src = &t[i * dl + 3 * s0..i * dl + 3 * (s0 + frames)];
+                    let (a, b) = (targets.offsets[kk] as usize, targets.offsets[kk + 1] as usize);
+                    for &inp in &targets.list[a..b] {
+                        let o = 3 * inp as usize;
+                        for s in 0..frames {
+                            dst[s * frame_len + o..s * frame_len + o + 3].copy_from_slice(&src[3 * s..3 * s + 3]);
+                        }
                     }
                 }
             }
-        }
-    });
+        });
+    }
 }
 
 #[cfg(test)]

@@ -380,7 +380,12 @@ pub fn fill(doc: &mut Document, decoded: &[(StreamRef, Animation)]) -> Result<()
     }
     // The frames go to the end of buffer 0: room for all of them at once, so that the buffer
     // is not reallocated (and briefly held twice) as it doubles.
-    let frame_bytes: usize = decoded.iter().map(|(_, a)| 4 * (a.positions.len() + 3 * a.triangles.len()) + 8 * a.frame_count).sum();
+    // Per stream: base positions and one delta per frame, indices, a weight per frame and
+    // target, and alignment padding per view.
+    let frame_bytes: usize = decoded
+        .iter()
+        .map(|(_, a)| 4 * (a.positions.len() + 3 * a.vertex_count + 3 * a.triangles.len() + a.frame_count * a.frame_count) + 16 * (a.frame_count + 4))
+        .sum();
     if let Some(b) = doc.buffers.first_mut() {
         b.reserve(frame_bytes);
     }

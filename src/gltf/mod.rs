@@ -232,6 +232,12 @@ impl Document {
 
     /// The bytes of `bufferViews[i]`, bounds-checked.
     pub fn buffer_view_bytes(&self, i: usize) -> Result<&[u8], GltfError> {
+        let (b, range) = self.buffer_view_range(i)?;
+        Ok(&self.buffers[b][range])
+    }
+
+    /// The buffer and byte range of bufferView `i`, checked against the buffer's length.
+    fn buffer_view_range(&self, i: usize) -> Result<(usize, std::ops::Range<usize>), GltfError> {
         let views = self.list("bufferViews");
         let path = format!("bufferViews[{i}]");
         let v = views.get(i).ok_or_else(|| self.err("", format!("bufferView {i} out of range ({} bufferViews)", views.len())))?;
@@ -245,20 +251,19 @@ impl Document {
         let end = off.checked_add(len).filter(|&e| e <= data.len()).ok_or_else(|| {
             self.err(&path, format!("bytes {off}..{} past the end of buffers[{b}] ({} bytes)", off as u128 + len as u128, data.len()))
         })?;
-        Ok(&data[off..end])
+        Ok((b, off..end))
     }
 
-    /// All buffers merged into one (each aligned to 4 bytes) with bufferViews rebased.
-    fn merged(&self) -> Result<(Value, Vec<u8>), GltfError> {
+    /// The JSON with all buffers merged into one (each aligned to 4 bytes) and bufferViews
+    /// rebased, and the logical length of that buffer; the bytes are not copied
+    /// ([`Document::merged_bytes`] does).
+    fn merged_json(&self) -> Result<(Value, usize), GltfError> {
         let mut json = self.json.clone();
-        let mut bin = Vec::new();
         let mut starts = Vec::with_capacity(self.buffers.len());
+        let mut len = 0usize;
         for b in &self.buffers {
-            starts.push(bin.len());
-            bin.extend_from_slice(b);
-            while bin.len() % 4 != 0 {
-                bin.push(0);
-            }
+            starts.push(len);
+            len = (len + b.len()).next_multiple_of(4);
         }
         if let Some(views) = json.get_mut("bufferViews").and_then(Value::as_array_mut) {
             for (i, v) in views.iter_mut().enumerate() {
@@ -278,7 +283,6 @@ impl Document {
         // Keep the logical length; the padding to 4 bytes stays outside byteLength.
         let logical = starts.last().map(|&s| s + self.buffers.last().map_or(0, Vec::len)).unwrap_or(0);
         buf0.insert("byteLength".into(), json!(logical));
-        bin.truncate(logical);
         if let Some(obj) = json.as_object_mut() {
             if logical == 0 && self.buffers.is_empty() {
                 obj.remove("buffers");
@@ -286,40 +290,68 @@ impl Document {
                 obj.insert("buffers".into(), Value::Array(vec![Value::Object(buf0)]));
             }
         }
-        Ok((json, bin))
+        Ok((json, logical))
     }
 
-    /// The document as a GLB: one JSON chunk and one binary chunk holding all buffers.
-    pub fn to_glb(&self) -> Result<Vec<u8>, GltfError> {
-        let (json, mut bin) = self.merged()?;
+    /// Writes the merged buffer's bytes (`logical` of them, then zeros to `padded`).
+    fn write_merged_bytes(&self, w: &mut impl std::io::Write, logical: usize, padded: usize) -> std::io::Result<()> {
+        let mut written = 0usize;
+        for b in &self.buffers {
+            let take = b.len().min(logical.saturating_sub(written));
+            w.write_all(&b[..take])?;
+            written += take;
+            let pad = written.next_multiple_of(4).min(logical) - written;
+            w.write_all(&[0u8; 3][..pad])?;
+            written += pad;
+        }
+        w.write_all(&vec![0u8; padded.saturating_sub(written)])
+    }
+
+    /// All buffers merged into one, as bytes (for the base64 of `.gltf`).
+    fn merged_bytes(&self, logical: usize) -> Vec<u8> {
+        let mut bin = Vec::with_capacity(logical);
+        let _ = self.write_merged_bytes(&mut bin, logical, logical);
+        bin
+    }
+
+    /// Writes the document as a GLB: one JSON chunk and one binary chunk holding all
+    /// buffers, streamed from the buffers (no merged copy is made).
+    pub fn write_glb(&self, w: &mut impl std::io::Write) -> Result<(), GltfError> {
+        let (json, logical) = self.merged_json()?;
         let mut js = serde_json::to_vec(&json).map_err(|e| self.err("", format!("cannot serialise JSON: {e}")))?;
         while js.len() % 4 != 0 {
             js.push(b' ');
         }
         let has_bin = json.get("buffers").is_some();
-        while bin.len() % 4 != 0 {
-            bin.push(0);
-        }
-        let total = 12 + 8 + js.len() + if has_bin { 8 + bin.len() } else { 0 };
+        let bin_len = logical.next_multiple_of(4);
+        let total = 12 + 8 + js.len() + if has_bin { 8 + bin_len } else { 0 };
         let total32 = u32::try_from(total).map_err(|_| self.err("", format!("GLB would be {total} bytes, over the 4 GiB limit")))?;
-        let mut out = Vec::with_capacity(total);
-        out.extend_from_slice(GLB_MAGIC);
-        out.extend_from_slice(&2u32.to_le_bytes());
-        out.extend_from_slice(&total32.to_le_bytes());
-        out.extend_from_slice(&(js.len() as u32).to_le_bytes());
-        out.extend_from_slice(&CHUNK_JSON.to_le_bytes());
-        out.extend_from_slice(&js);
+        let io = |e: std::io::Error| self.err("", format!("cannot write: {e}"));
+        w.write_all(GLB_MAGIC).map_err(io)?;
+        w.write_all(&2u32.to_le_bytes()).map_err(io)?;
+        w.write_all(&total32.to_le_bytes()).map_err(io)?;
+        w.write_all(&(js.len() as u32).to_le_bytes()).map_err(io)?;
+        w.write_all(&CHUNK_JSON.to_le_bytes()).map_err(io)?;
+        w.write_all(&js).map_err(io)?;
         if has_bin {
-            out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
-            out.extend_from_slice(&CHUNK_BIN.to_le_bytes());
-            out.extend_from_slice(&bin);
+            w.write_all(&(bin_len as u32).to_le_bytes()).map_err(io)?;
+            w.write_all(&CHUNK_BIN.to_le_bytes()).map_err(io)?;
+            self.write_merged_bytes(w, logical, bin_len).map_err(io)?;
         }
+        Ok(())
+    }
+
+    /// The document as a GLB: one JSON chunk and one binary chunk holding all buffers.
+    pub fn to_glb(&self) -> Result<Vec<u8>, GltfError> {
+        let mut out = Vec::new();
+        self.write_glb(&mut out)?;
         Ok(out)
     }
 
     /// The document as `.gltf` JSON with all buffers merged into one base64 data URI.
     pub fn to_gltf(&self) -> Result<Vec<u8>, GltfError> {
-        let (mut json, bin) = self.merged()?;
+        let (mut json, logical) = self.merged_json()?;
+        let bin = self.merged_bytes(logical);
         if let Some(b) = json.get_mut("buffers").and_then(|b| b.get_mut(0)).and_then(Value::as_object_mut) {
             let uri = format!("data:application/octet-stream;base64,{}", base64::engine::general_purpose::STANDARD.encode(&bin));
             b.insert("uri".into(), Value::String(uri));
@@ -332,9 +364,9 @@ impl Document {
     pub fn save(&self, path: &Path) -> Result<(), GltfError> {
         let shown = path.display().to_string();
         let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
-        let bytes = match ext.as_deref() {
-            Some("glb") => self.to_glb()?,
-            Some("gltf") => self.to_gltf()?,
+        let glb = match ext.as_deref() {
+            Some("glb") => true,
+            Some("gltf") => false,
             _ => return Err(GltfError::new(&shown, "", "output must end in .glb or .gltf")),
         };
         if let Some(src) = &self.path {
@@ -350,7 +382,22 @@ impl Document {
         let fname = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
         let tmp = dir.join(format!(".{fname}.{}.tmp", std::process::id()));
         let io = |e: std::io::Error| GltfError::new(&shown, "", format!("cannot write: {e}"));
-        std::fs::write(&tmp, &bytes).map_err(io)?;
+        // A GLB streams from the buffers into the file: no whole-file copy in memory.
+        let written = (|| -> Result<(), GltfError> {
+            let file = std::fs::File::create(&tmp).map_err(io)?;
+            let mut w = std::io::BufWriter::with_capacity(1 << 20, file);
+            if glb {
+                self.write_glb(&mut w)?;
+            } else {
+                std::io::Write::write_all(&mut w, &self.to_gltf()?).map_err(io)?;
+            }
+            w.into_inner().map_err(|e| io(e.into_error()))?;
+            Ok(())
+        })();
+        if let Err(e) = written {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(e);
+        }
         std::fs::rename(&tmp, path).map_err(|e| {
             let _ = std::fs::remove_file(&tmp);
             io(e)
@@ -430,23 +477,46 @@ impl Document {
         if let Some(&bad) = used_views.iter().find(|&&i| i >= n_views) {
             return Err(self.err("", format!("bufferView {bad} is referenced but there are only {n_views} bufferViews")));
         }
-        // Repack the kept views into one new buffer.
-        let mut bin = Vec::new();
-        let mut new_views = Vec::with_capacity(used_views.len());
+        // Repack the kept views into buffer 0, in index order, each 8-byte aligned (any
+        // component and matrix alignment stays valid).
+        let mut plan = Vec::with_capacity(used_views.len());
+        let mut end = 0usize;
         for &i in &used_views {
             let path = format!("bufferViews[{i}]");
-            let view = self.list("bufferViews")[i].clone();
+            let view = &self.list("bufferViews")[i];
             if view.get("extensions").and_then(|e| e.get("EXT_meshopt_compression")).is_some() {
                 return Err(self.err(&path, "compact does not repack EXT_meshopt_compression bufferViews"));
             }
-            let bytes = self.buffer_view_bytes(i).map_err(|e| e.within(&path))?;
-            // 8-byte alignment keeps any component and matrix alignment valid.
-            while bin.len() % 8 != 0 {
-                bin.push(0);
+            let (buffer, range) = self.buffer_view_range(i).map_err(|e| e.within(&path))?;
+            let off = end.next_multiple_of(8);
+            end = off + range.len();
+            plan.push((buffer, range, off));
+        }
+        // In place when every view moves towards the start of the one buffer (then no
+        // view's bytes are overwritten before they are moved): no second copy in memory.
+        let in_place = self.buffers.len() == 1 && plan.iter().all(|(b, r, off)| *b == 0 && *off <= r.start);
+        let bin = if in_place {
+            let mut bin = std::mem::take(&mut self.buffers[0]);
+            let mut written = 0usize;
+            for (_, r, off) in &plan {
+                bin[written..*off].fill(0);
+                bin.copy_within(r.clone(), *off);
+                written = off + r.len();
             }
-            let off = bin.len();
-            bin.extend_from_slice(bytes);
-            let mut view = view;
+            bin.truncate(end);
+            bin.shrink_to_fit();
+            bin
+        } else {
+            let mut bin = Vec::with_capacity(end);
+            for (b, r, off) in &plan {
+                bin.resize(*off, 0);
+                bin.extend_from_slice(&self.buffers[*b][r.clone()]);
+            }
+            bin
+        };
+        let mut new_views = Vec::with_capacity(used_views.len());
+        for (&i, (_, _, off)) in used_views.iter().zip(&plan) {
+            let mut view = self.list("bufferViews")[i].clone();
             view["buffer"] = json!(0);
             view["byteOffset"] = json!(off);
             new_views.push(view);
