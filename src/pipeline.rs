@@ -239,20 +239,34 @@ pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallbac
     let slots = extension::locate(&doc, &loaded.items)?;
     let cerr = |source| Error::Codec { file: file.to_string(), source };
     let merr = |source| Error::Metrics { file: file.to_string(), source };
-    /// The decoded frames of one item under each deblocking mode.
+    /// One item's stream and what its report needs, without keeping a copy of the frames
+    /// per deblocking mode (they are measured as they are made).
     struct Coded {
         encoded: codec::Encoded,
         params: Params,
         rate: Option<RateReport>,
-        /// Off, Paper, Smoothed, Signalled (when the stream has flags), and the default.
-        variants: Vec<(Option<DeblockMode>, Animation)>,
+        /// The frames as a decoder gives them by default (for the accessors' bounds).
+        default_frames: Animation,
+        /// Frame 0 under each reported mode: the base that `as_stored` takes from the
+        /// primitive's filling stream.
+        first_frames: Vec<(DeblockMode, Vec<f32>)>,
+        qualities: Vec<(DeblockMode, Quality)>,
+        /// Kept only when the filling stream comes later, for the second pass.
+        decoded: Option<codec::Decoded>,
         flagged_frames: Option<usize>,
         encode_seconds: f64,
         decode_seconds: f64,
     }
-    let modes = [Some(DeblockMode::Off), Some(DeblockMode::Paper), Some(DeblockMode::Smoothed), Some(DeblockMode::Signalled), None];
-    let mut coded = Vec::with_capacity(loaded.items.len());
-    for (_, a) in &loaded.items {
+    let reported = [DeblockMode::Off, DeblockMode::Paper, DeblockMode::Smoothed, DeblockMode::Signalled];
+    // The figures are those of the decoded file: frames as its accessors hold them, against the
+    // POSITION that the primitive's filling stream gives (as `extension::attach` picks it).
+    let filler = |i: usize| {
+        let same = |j: &usize| slots[*j].mesh == slots[i].mesh && slots[*j].primitive == slots[i].primitive;
+        (0..slots.len()).filter(same).find(|&j| slots[j].base_frame).or_else(|| (0..slots.len()).find(same)).unwrap_or(i)
+    };
+    let first_of = |c: &Coded, mode: DeblockMode| c.first_frames.iter().find(|x| x.0 == mode).map(|x| x.1.clone());
+    let mut coded: Vec<Coded> = Vec::with_capacity(loaded.items.len());
+    for (i, (_, a)) in loaded.items.iter().enumerate() {
         let t = Instant::now();
         let (e, params, rate) = match settings {
             Settings::Fixed(p) => (codec::encode_with_report(a, p).map_err(cerr)?, p.clone(), None),
@@ -275,34 +289,49 @@ pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallbac
         let d = codec::decode(&e.bytes).map_err(cerr)?;
         let decode_seconds = t.elapsed().as_secs_f64();
         let flagged_frames = d.signalling.as_ref().map(|s| s.flags.iter().filter(|&&f| f).count());
-        let mut variants = Vec::new();
-        for mode in modes {
-            if mode == Some(DeblockMode::Signalled) && d.signalling.is_none() {
+        let default_mode = codec::signal::default_mode(&d);
+        let f = filler(i);
+        let ctx = StedContext::new(a, &StedParams::default()).map_err(merr)?;
+        let mut first_frames = Vec::new();
+        let mut qualities = Vec::new();
+        let mut default_frames = None;
+        for mode in reported {
+            if mode == DeblockMode::Signalled && d.signalling.is_none() {
                 continue;
             }
             let mut x = d.clone();
-            deblock_decoded(&mut x, mode, &DeblockParams::default(), file)?;
-            variants.push((mode, x.animation));
+            deblock_decoded(&mut x, Some(mode), &DeblockParams::default(), file)?;
+            let own = x.animation.frame(0).to_vec();
+            let base = if f == i { Some(own.clone()) } else if f < i { first_of(&coded[f], mode) } else { None };
+            if let Some(base) = base {
+                qualities.push((mode, measure(a, &extension::as_stored(&x.animation, &slots[i], &base), &ctx, file)?));
+            }
+            first_frames.push((mode, own));
+            if mode == default_mode {
+                default_frames = Some(x.animation);
+            }
         }
-        coded.push(Coded { encoded: e, params, rate, variants, flagged_frames, encode_seconds, decode_seconds });
+        let default_frames = default_frames.ok_or_else(|| Error::Input(format!("{file}: internal: the default deblocking variant is missing")))?;
+        let decoded = (f > i).then_some(d);
+        coded.push(Coded { encoded: e, params, rate, default_frames, first_frames, qualities, decoded, flagged_frames, encode_seconds, decode_seconds });
     }
-    fn frames_of(c: &Coded, mode: Option<DeblockMode>) -> Option<&Animation> {
-        c.variants.iter().find(|v| v.0 == mode).map(|v| &v.1)
-    }
-    // The figures are those of the decoded file: frames as its accessors hold them, against the
-    // POSITION that the primitive's filling stream gives (as `extension::attach` picks it).
-    let filler = |i: usize| {
-        let same = |j: &usize| slots[*j].mesh == slots[i].mesh && slots[*j].primitive == slots[i].primitive;
-        (0..slots.len()).filter(same).find(|&j| slots[j].base_frame).or_else(|| (0..slots.len()).find(same)).unwrap_or(i)
-    };
-    let mut reports = Vec::new();
-    for (i, ((r, a), c)) in loaded.items.iter().zip(&coded).enumerate() {
-        let f = filler(i);
+    // Second pass for items whose filling stream came after them.
+    for i in 0..coded.len() {
+        let Some(d) = coded[i].decoded.take() else { continue };
+        let (f, a) = (filler(i), &loaded.items[i].1);
         let ctx = StedContext::new(a, &StedParams::default()).map_err(merr)?;
-        let quality = |mode: Option<DeblockMode>| -> Result<Option<Quality>, Error> {
-            let (Some(x), Some(base)) = (frames_of(c, mode), frames_of(&coded[f], mode)) else { return Ok(None) };
-            measure(a, &extension::as_stored(x, &slots[i], base.frame(0)), &ctx, file).map(Some)
-        };
+        for (mode, _) in coded[i].first_frames.clone() {
+            let mut x = d.clone();
+            deblock_decoded(&mut x, Some(mode), &DeblockParams::default(), file)?;
+            if let Some(base) = first_of(&coded[f], mode) {
+                let q = measure(a, &extension::as_stored(&x.animation, &slots[i], &base), &ctx, file)?;
+                coded[i].qualities.push((mode, q));
+            }
+        }
+    }
+    let mut reports = Vec::new();
+    for ((r, a), c) in loaded.items.iter().zip(&coded) {
+        let quality = |mode: DeblockMode| -> Result<Option<Quality>, Error> { Ok(c.qualities.iter().find(|q| q.0 == mode).map(|q| q.1.clone())) };
         let missing = || Error::Input(format!("{file}: internal: a deblocking variant is missing"));
         let e = &c.encoded;
         reports.push(ItemReport {
@@ -318,11 +347,11 @@ pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallbac
             sections: e.report.sections.clone(),
             stream_bytes: e.bytes.len(),
             stream_bpfv: metrics::bpfv(e.bytes.len(), a.vertex_count, a.frame_count),
-            plain: quality(Some(DeblockMode::Off))?.ok_or_else(missing)?,
-            deblocked: quality(Some(DeblockMode::Paper))?.ok_or_else(missing)?,
-            signalled: quality(Some(DeblockMode::Signalled))?,
+            plain: quality(DeblockMode::Off)?.ok_or_else(missing)?,
+            deblocked: quality(DeblockMode::Paper)?.ok_or_else(missing)?,
+            signalled: quality(DeblockMode::Signalled)?,
             flagged_frames: c.flagged_frames,
-            smoothed: quality(Some(DeblockMode::Smoothed))?.ok_or_else(missing)?,
+            smoothed: quality(DeblockMode::Smoothed)?.ok_or_else(missing)?,
             encode_seconds: c.encode_seconds,
             decode_seconds: c.decode_seconds,
             params: c.params.clone(),
@@ -330,8 +359,7 @@ pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallbac
         });
     }
     // The accessors' min/max describe what a decoder gives by default.
-    let decoded_frames: Vec<Animation> = coded.iter().map(|c| frames_of(c, None).cloned().unwrap_or_default()).collect();
-    let streams: Vec<Vec<u8>> = coded.into_iter().map(|c| c.encoded.bytes).collect();
+    let (streams, decoded_frames): (Vec<Vec<u8>>, Vec<Animation>) = coded.into_iter().map(|c| (c.encoded.bytes, c.default_frames)).unzip();
     let attachments: Vec<extension::Attachment> = slots
         .into_iter()
         .zip(streams)
