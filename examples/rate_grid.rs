@@ -10,7 +10,9 @@
 //! and set against the grid's best point for that target, and against the grid's smallest
 //! stream at no worse STED than the search's choice. Times: the search, one plain encode
 //! with the default settings (`codec::encode_with_report`), and the whole `pipeline::encode`
-//! (what `coddyac encode` does: the encode plus its report's decoding and measuring).
+//! of the file (what `coddyac encode` does: the encode plus its report's decoding and
+//! measuring, for every animated primitive of the file; the search and the plain encode
+//! take the largest).
 
 use coddyac::codec::rate::{self, RateOptions, Target};
 use coddyac::codec::{self, Params};
@@ -51,21 +53,23 @@ fn main() {
 
 fn run(file: &str, reuse: bool) -> Vec<String> {
     let loaded = coddyac::pipeline::load(Path::new(file), &Default::default()).expect("readable input");
-    let (item, a) = &loaded.items[0];
+    // The file's largest animated primitive (MorphStressTest has small ones too).
+    let index = (0..loaded.items.len()).max_by_key(|&i| (loaded.items[i].1.vertex_count * loaded.items[i].1.frame_count, std::cmp::Reverse(i))).unwrap_or(0);
+    let a = &loaded.items[index].1;
     let name = Path::new(file).file_stem().unwrap().to_string_lossy().to_string();
     let base = Params::default();
     // Plain encode and the whole command's work, for the time ratios.
     let t = Instant::now();
     codec::encode_with_report(a, &base).expect("encode");
     let plain = t.elapsed().as_secs_f64();
-    let one = coddyac::pipeline::Loaded { doc: loaded.doc.clone(), items: vec![(item.clone(), a.clone())], input_bytes: loaded.input_bytes };
+    // (the whole file: a document's animated primitives are encoded together)
     let t = Instant::now();
-    coddyac::pipeline::encode(&one, &base, file).expect("pipeline encode");
+    coddyac::pipeline::encode(&loaded, &base, file).expect("pipeline encode");
     let command = t.elapsed().as_secs_f64();
 
     let t = Instant::now();
     let dir = Path::new("target/rate_grid");
-    let path = dir.join(format!("{name}.csv"));
+    let path = dir.join(if index == 0 { format!("{name}.csv") } else { format!("{name}-item{index}.csv") });
     let mut grid = Vec::new();
     if reuse {
         grid = read_grid(&path, &base);
@@ -102,7 +106,7 @@ fn run(file: &str, reuse: bool) -> Vec<String> {
     if computed {
         let _ = std::fs::write(&path, csv);
     }
-    println!("## {name} ({} vertices, {} frames): {} grid points in {grid_seconds:.0} s{}\n", a.vertex_count, a.frame_count, grid.len(), if computed { "" } else { " (read from an earlier run)" });
+    println!("## {name} (item {index}: {} vertices, {} frames): {} grid points in {grid_seconds:.0} s{}\n", a.vertex_count, a.frame_count, grid.len(), if computed { "" } else { " (read from an earlier run)" });
 
     // The grid's frontier (KG ≤ 1): by size, each point lowering STED.
     let mut order: Vec<usize> = (0..grid.len()).filter(|&i| grid[i].m.kg <= 1.0).collect();

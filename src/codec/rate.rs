@@ -442,8 +442,9 @@ impl<'s, 'a> Search<'s, 'a> {
                     if (xa - xb).abs() < 0.02 {
                         break;
                     }
-                    // Regula falsi inside the bracket, kept off its ends.
-                    let t = xa - ha * (xb - xa) / (hb - ha);
+                    // Regula falsi inside the bracket, aimed 1% inside the feasible side (a
+                    // point just over the boundary is wasted), kept off the bracket's ends.
+                    let t = xa - (ha + 0.01) * (xb - xa) / (hb - ha);
                     let (l, u) = (xa.min(xb), xa.max(xb));
                     t.clamp(l + 0.1 * (u - l), u - 0.1 * (u - l))
                 }
