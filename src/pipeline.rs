@@ -331,7 +331,7 @@ pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallbac
     }
     let mut reports = Vec::new();
     for ((r, a), c) in loaded.items.iter().zip(&coded) {
-        let quality = |mode: DeblockMode| -> Result<Option<Quality>, Error> { Ok(c.qualities.iter().find(|q| q.0 == mode).map(|q| q.1.clone())) };
+        let quality = |mode: DeblockMode| c.qualities.iter().find(|q| q.0 == mode).map(|q| q.1.clone());
         let missing = || Error::Input(format!("{file}: internal: a deblocking variant is missing"));
         let e = &c.encoded;
         reports.push(ItemReport {
@@ -347,11 +347,11 @@ pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallbac
             sections: e.report.sections.clone(),
             stream_bytes: e.bytes.len(),
             stream_bpfv: metrics::bpfv(e.bytes.len(), a.vertex_count, a.frame_count),
-            plain: quality(DeblockMode::Off)?.ok_or_else(missing)?,
-            deblocked: quality(DeblockMode::Paper)?.ok_or_else(missing)?,
-            signalled: quality(DeblockMode::Signalled)?,
+            plain: quality(DeblockMode::Off).ok_or_else(missing)?,
+            deblocked: quality(DeblockMode::Paper).ok_or_else(missing)?,
+            signalled: quality(DeblockMode::Signalled),
             flagged_frames: c.flagged_frames,
-            smoothed: quality(DeblockMode::Smoothed)?.ok_or_else(missing)?,
+            smoothed: quality(DeblockMode::Smoothed).ok_or_else(missing)?,
             encode_seconds: c.encode_seconds,
             decode_seconds: c.decode_seconds,
             params: c.params.clone(),

@@ -64,15 +64,7 @@ pub fn large(vertices: usize, frames: usize) -> Animation {
             }
         }
     }
-    let mut triangles = Vec::with_capacity(2 * (nx - 1) * (ny - 1));
-    for j in 0..ny - 1 {
-        for i in 0..nx - 1 {
-            let a = (j * nx + i) as u32;
-            let (b, c, d) = (a + 1, a + nx as u32, a + nx as u32 + 1);
-            triangles.push([a, b, d]);
-            triangles.push([a, d, c]);
-        }
-    }
+    let triangles = grid_triangles(nx, ny);
     animation(&format!("large-{vertex_count}x{frames}"), vertex_count, frames, positions, triangles)
 }
 
@@ -96,6 +88,20 @@ fn animation(
 /// Triangles of a closed tube: `rings` rings of `around` vertices (vertex `j * around + k`),
 /// then a bottom and a top cap centre. Ring points run counter-clockwise in (x, z) seen
 /// the way (cos θ, sin θ) turns, with rings going up the axis, so normals point outward.
+/// Two triangles per cell of an `nx` × `ny` grid of vertices numbered row by row.
+fn grid_triangles(nx: usize, ny: usize) -> Vec<[u32; 3]> {
+    let mut triangles = Vec::with_capacity(2 * (nx - 1) * (ny - 1));
+    for j in 0..ny - 1 {
+        for i in 0..nx - 1 {
+            let a = (j * nx + i) as u32;
+            let (b, c, d) = (a + 1, a + nx as u32, a + nx as u32 + 1);
+            triangles.push([a, b, d]);
+            triangles.push([a, d, c]);
+        }
+    }
+    triangles
+}
+
 fn tube_triangles(around: usize, rings: usize) -> Vec<[u32; 3]> {
     let idx = |j: usize, k: usize| (j * around + k % around) as u32;
     let bottom = (rings * around) as u32;
@@ -174,15 +180,7 @@ fn waving_cloth() -> Animation {
             }
         }
     }
-    let mut triangles = Vec::with_capacity(2 * (nx - 1) * (ny - 1));
-    for j in 0..ny - 1 {
-        for i in 0..nx - 1 {
-            let a = (j * nx + i) as u32;
-            let (b, c, d) = (a + 1, a + nx as u32, a + nx as u32 + 1);
-            triangles.push([a, b, d]);
-            triangles.push([a, d, c]);
-        }
-    }
+    let triangles = grid_triangles(nx, ny);
     animation("waving_cloth", vertex_count, frames, positions, triangles)
 }
 

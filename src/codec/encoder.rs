@@ -254,26 +254,16 @@ impl Analysis<'_, '_> {
             && self.edge_adaptive_steps == params.edge_adaptive_steps
     }
 
-    /// Clusters actually used.
-    pub fn clusters(&self) -> usize {
-        self.k
-    }
-
     /// Quantises and codes everything with `params`' PCA error and bits: the same bytes as
     /// [`encode`] with `params` (which [`Analysis::serves`] must accept).
     pub fn finish(&self, params: &Params) -> Result<Encoded, CodecError> {
-        self.finish_with(params, None)
+        self.finish_decoded(params, None).map(|(e, _)| e)
     }
 
-    /// [`Analysis::finish`] with the STED context of the animation, when the caller has one
-    /// (it is costly, and the signalling needs it on every call).
-    pub fn finish_with(&self, params: &Params, sted_context: Option<&crate::metrics::StedContext>) -> Result<Encoded, CodecError> {
-        self.finish_decoded(params, sted_context).map(|(e, _)| e)
-    }
-
-    /// [`Analysis::finish_with`], also giving the decoded stream when the encoder had to
-    /// decode it anyway (to choose the deblocking flags): frames, labels and signalling as
-    /// `codec::decode` of the bytes gives them.
+    /// [`Analysis::finish`] with the animation's STED context when the caller has one (it is
+    /// costly, and the signalling needs it on every call), also giving the decoded stream
+    /// when the encoder had to decode it anyway (to choose the deblocking flags): frames,
+    /// labels and signalling as `codec::decode` of the bytes gives them.
     pub(crate) fn finish_decoded(
         &self,
         params: &Params,

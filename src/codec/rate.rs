@@ -301,7 +301,7 @@ impl<'s, 'a> Search<'s, 'a> {
             }
             best = Some(b);
         }
-        let chosen = match best.or_else(|| self.best_feasible()) {
+        let chosen = match best {
             Some(i) => i,
             None => return Err(self.unreachable()),
         };
@@ -314,16 +314,15 @@ impl<'s, 'a> Search<'s, 'a> {
 
     /// Whether the trial meets the target and the KG bound.
     fn feasible(&self, bpfv: f64, sted: f64, kg: f64) -> bool {
-        let kg_ok = |kg: f64| self.options.max_kg.map_or(true, |m| kg <= m);
         match self.options.target {
-            Target::Bpfv(b) => bpfv <= b && kg_ok(kg),
-            Target::Sted(s) => sted <= s * (1.0 - ERROR_MARGIN) && kg_ok(kg),
+            Target::Bpfv(b) => bpfv <= b && self.within_kg_bound(kg),
+            Target::Sted(s) => sted <= s * (1.0 - ERROR_MARGIN) && self.within_kg_bound(kg),
             Target::Kg(g) => kg <= g * (1.0 - ERROR_MARGIN),
         }
     }
 
     /// How far a trial is from the boundary of the target, in ln units: ≤ 0 when the
-    /// target part is met. Rises with `q` for bpfv, falls for the error targets.
+    /// target part is met. Falls as the PCA error grows for bpfv, rises for the error targets.
     fn excess(&self, t: &Trial) -> f64 {
         let ln = |x: f64, y: f64| (x.max(1e-300) / y.max(1e-300)).ln();
         match self.options.target {
@@ -345,14 +344,20 @@ impl<'s, 'a> Search<'s, 'a> {
         }
     }
 
-    fn best_feasible(&self) -> Option<usize> {
+    /// The best feasible trial among `indices`.
+    fn best_of(&self, indices: impl IntoIterator<Item = usize>) -> Option<usize> {
         let mut best: Option<usize> = None;
-        for i in (0..self.trials.len()).filter(|&i| self.trials[i].feasible) {
+        for i in indices.into_iter().filter(|&i| self.trials[i].feasible) {
             if best.map_or(true, |b| self.better(i, b, 0.0)) {
                 best = Some(i);
             }
         }
         best
+    }
+
+    /// Within the KG bound that the bpfv and STED targets keep.
+    fn within_kg_bound(&self, kg: f64) -> bool {
+        self.options.max_kg.map_or(true, |m| kg <= m)
     }
 
     /// The budget spent: trials, and the analyses beyond the first.
@@ -394,8 +399,11 @@ impl<'s, 'a> Search<'s, 'a> {
         // A larger error makes the stream smaller and the errors larger: the excess falls
         // with x for the bpfv target and rises for the error targets.
         let falling = matches!(self.options.target, Target::Bpfv(_));
+        let guess = if falling { SLOPE_BPFV } else { SLOPE_ERROR };
+        // Where the bits should go when the error alone does not reach the target.
+        let unmet = if falling { Side::NeedsCoarser } else { Side::NeedsFiner };
         // Start from the slope the last search learnt: shapes differ little in it.
-        let mut slope = self.slope.unwrap_or(if falling { SLOPE_BPFV } else { SLOPE_ERROR });
+        let mut slope = self.slope.unwrap_or(guess);
         let (lo, hi) = (ERROR_MIN.ln(), ERROR_MAX.ln());
         let mut ok: Option<(f64, f64)> = None;
         let mut bad: Option<(f64, f64)> = None;
@@ -411,7 +419,6 @@ impl<'s, 'a> Search<'s, 'a> {
             mine.push(i);
             let h = self.excess(&self.trials[i]);
             let feasible = self.trials[i].feasible;
-            let guess = if falling { SLOPE_BPFV } else { SLOPE_ERROR };
             let mut saturating = false;
             if let Some((lx, lh)) = last {
                 if (x - lx).abs() > 1e-9 {
@@ -425,7 +432,7 @@ impl<'s, 'a> Search<'s, 'a> {
                 }
             }
             if !feasible && ok.is_none() && saturating {
-                side = if falling { Side::NeedsCoarser } else { Side::NeedsFiner };
+                side = unmet;
                 break;
             }
             last = Some((x, h));
@@ -457,7 +464,7 @@ impl<'s, 'a> Search<'s, 'a> {
             if (next - x).abs() < 1e-3 {
                 // Stuck at an end of the error range with the target unmet.
                 if !feasible {
-                    side = if falling { Side::NeedsCoarser } else { Side::NeedsFiner };
+                    side = unmet;
                 }
                 break;
             }
@@ -465,19 +472,13 @@ impl<'s, 'a> Search<'s, 'a> {
         }
         if ok.is_none() && mine.iter().all(|&i| !self.trials[i].feasible) && bad.is_some() && side == Side::Unknown {
             // Ran out of steps on the infeasible side.
-            side = if falling { Side::NeedsCoarser } else { Side::NeedsFiner };
+            side = unmet;
         }
-        let mut best: Option<usize> = None;
-        for &i in mine.iter().filter(|&&i| self.trials[i].feasible) {
-            if best.map_or(true, |b| self.better(i, b, 0.0)) {
-                best = Some(i);
-            }
-        }
-        Ok((best, side))
+        Ok((self.best_of(mine), side))
     }
 
     fn kg_ok(&self, t: &Trial) -> bool {
-        matches!(self.options.target, Target::Kg(_)) || self.options.max_kg.map_or(true, |m| t.kg <= m)
+        matches!(self.options.target, Target::Kg(_)) || self.within_kg_bound(t.kg)
     }
 
     fn error_of(&self, t: &Trial) -> f64 {
@@ -555,7 +556,7 @@ impl<'s, 'a> Search<'s, 'a> {
                     let nearest = self
                         .trials
                         .iter()
-                        .filter(|t| self.options.max_kg.map_or(true, |m| t.kg <= m))
+                        .filter(|t| self.within_kg_bound(t.kg))
                         .map(|t| t.bpfv)
                         .fold(f64::INFINITY, f64::min);
                     RateError::Unreachable {
@@ -577,7 +578,7 @@ impl<'s, 'a> Search<'s, 'a> {
                 let nearest = self
                     .trials
                     .iter()
-                    .filter(|t| kg_target || self.options.max_kg.map_or(true, |m| t.kg <= m))
+                    .filter(|t| kg_target || self.within_kg_bound(t.kg))
                     .map(|t| if kg_target { t.kg } else { t.sted })
                     .fold(f64::INFINITY, f64::min);
                 let bound = if kg_target { String::new() } else { self.options.max_kg.map_or(String::new(), |m| format!(" with KG ≤ {m}")) };

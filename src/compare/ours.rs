@@ -83,19 +83,15 @@ pub(crate) fn run(subject: &Subject, settings: &[Setting]) -> Result<Vec<Point>,
 pub(crate) fn targeted(subject: &Subject, targets: &[(String, f64)]) -> Result<Vec<Point>, CompareError> {
     let file = subject.input.display().to_string();
     let mut points = Vec::new();
+    // Renumbered where the document allows it, else in the input's layout (shared
+    // accessors, a flipbook): once for all targets.
+    let renumbered = pipeline::reorder_vertices(&subject.loaded, &file).ok();
+    let reordered = renumbered.is_some();
+    let input = renumbered.as_ref().unwrap_or(&subject.loaded);
     for (setting, sted) in targets {
-        let options = |reorder: bool| {
-            pipeline::Settings::Target(RateOptions {
-                base: Params { reorder_vertices: reorder, ..Params::default() },
-                ..RateOptions::new(Target::Sted(*sted))
-            })
-        };
+        let settings = pipeline::Settings::Target(RateOptions::new(Target::Sted(*sted)));
         let t = Instant::now();
-        let (reordered, (doc, reports)) = match pipeline::encode_settings(&subject.loaded, &options(true), &file, false) {
-            Ok(x) => (true, x),
-            // Renumbering refused (shared accessors, a flipbook): the input's layout.
-            Err(_) => (false, pipeline::encode_settings(&subject.loaded, &options(false), &file, false)?),
-        };
+        let (doc, reports) = pipeline::encode_settings(input, &settings, &file, false)?;
         let encode_seconds = reports.first().map(|r| r.encode_seconds).unwrap_or_else(|| t.elapsed().as_secs_f64());
         let glb = doc.to_glb().map_err(pipeline::Error::from)?;
         let stream_bytes: usize = reports.iter().map(|r| r.stream_bytes).sum();

@@ -36,7 +36,8 @@ struct Header {
     elem_size: usize,
 }
 
-fn component_size(ct: u64) -> Option<usize> {
+/// Bytes of one component of glTF component type `ct`.
+pub(crate) fn component_size(ct: u64) -> Option<usize> {
     match ct {
         5120 | 5121 => Some(1),
         5122 | 5123 => Some(2),

@@ -119,17 +119,7 @@ fn accessor_mut<'a>(doc: &'a mut Document, i: usize) -> &'a mut Map<String, Valu
 }
 
 fn set_min_max(doc: &mut Document, accessor: usize, values: &[f32]) {
-    let mut lo = [f32::INFINITY; 3];
-    let mut hi = [f32::NEG_INFINITY; 3];
-    for p in values.chunks_exact(3) {
-        for c in 0..3 {
-            lo[c] = lo[c].min(p[c]);
-            hi[c] = hi[c].max(p[c]);
-        }
-    }
-    if values.is_empty() {
-        (lo, hi) = ([0.0; 3], [0.0; 3]);
-    }
+    let (lo, hi) = bounds(values);
     let a = accessor_mut(doc, accessor);
     a.insert("min".into(), json!(lo));
     a.insert("max".into(), json!(hi));

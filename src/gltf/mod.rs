@@ -297,9 +297,9 @@ impl Document {
     fn write_merged_bytes(&self, w: &mut impl std::io::Write, logical: usize, padded: usize) -> std::io::Result<()> {
         let mut written = 0usize;
         for b in &self.buffers {
-            let take = b.len().min(logical.saturating_sub(written));
-            w.write_all(&b[..take])?;
-            written += take;
+            w.write_all(b)?;
+            written += b.len();
+            // Between buffers only: the last one ends the logical length.
             let pad = written.next_multiple_of(4).min(logical) - written;
             w.write_all(&[0u8; 3][..pad])?;
             written += pad;

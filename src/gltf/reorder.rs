@@ -9,7 +9,7 @@
 //! changes. A primitive whose accessors another part of the document also uses is refused:
 //! renumbering one user would scramble the other.
 
-use super::accessor::read_accessor_raw;
+use super::accessor::{component_size, read_accessor_raw};
 use super::{arr, read_accessor_u32, Document, GltfError};
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
@@ -22,15 +22,6 @@ const HARMLESS_EXTENSIONS: &[&str] = &["KHR_materials_variants"];
 /// Per accessor of the primitive: `None` (no data: zeros in any order) or its components per
 /// element and raw component bytes.
 type Plan = Option<(usize, Vec<[u8; 4]>)>;
-
-fn component_size(ct: u64) -> Option<usize> {
-    match ct {
-        5120 | 5121 => Some(1),
-        5122 | 5123 => Some(2),
-        5125 | 5126 => Some(4),
-        _ => None,
-    }
-}
 
 /// Every accessor slot of the document outside primitive `(mesh, prim)`, with where it is.
 fn other_accessor_users(doc: &Document, mesh: usize, prim: usize) -> Vec<(usize, String)> {
