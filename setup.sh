@@ -9,6 +9,8 @@
 #   - the pinned npm packages of tools/package-lock.json (Khronos glTF-Validator, gltfpack,
 #     glTF-Transform, meshoptimizer, three.js, playwright-core) with `npm ci`, skipped when the
 #     installed tree already matches the lock file.
+#   - DracoPy and numpy (tools/requirements.txt, hash-pinned) in the venv tools/venv, for the
+#     decoder benchmark's library-call Draco figure.
 #   - the tinygltf checker, target/tools/tinygltf-check, from tests/tinygltf/check.cpp.
 #   - the crate itself, `cargo build --release`.
 # Idempotent: running it again only redoes what is missing or out of date.
@@ -98,6 +100,21 @@ fi
 # A quick import proves the install is usable by the tests.
 (cd tools && node --input-type=module -e \
   "import v from 'gltf-validator'; console.log('   gltf-validator ' + v.version())")
+step_done
+
+# --- Python venv (tools/venv): DracoPy for the decoder benchmark -------------------------------
+step "Python packages (tools/venv)"
+req_sum=$(sha256sum tools/requirements.txt | cut -d' ' -f1)
+venv_stamp=tools/venv/.coddyac-requirements-sha256
+if [[ -f "$venv_stamp" && "$(cat "$venv_stamp")" == "$req_sum" ]]; then
+  echo "   up to date with tools/requirements.txt"
+else
+  rm -rf tools/venv
+  python3 -m venv tools/venv
+  tools/venv/bin/pip install -q --disable-pip-version-check --require-hashes --only-binary :all: -r tools/requirements.txt
+  echo "$req_sum" >"$venv_stamp"
+fi
+echo "   $(tools/venv/bin/python -c 'import DracoPy, numpy; print("DracoPy", DracoPy.__version__ if hasattr(DracoPy, "__version__") else "2.2.0", "numpy", numpy.__version__)')"
 step_done
 
 # --- tinygltf checker -----------------------------------------------------------------------

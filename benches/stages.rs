@@ -3,8 +3,8 @@
 //! (`samples::large`, `CODDYAC_BENCH_LARGE=VxF`, default 25000x200 so that `cargo bench` stays
 //! within a few minutes on 2 cores; `CODDYAC_BENCH_LARGE=100000x200` for the full ~100k × 200).
 //!
-//! Short settings (10 samples, 1 s warm-up, 3 s measurement) keep `cargo bench` within a few
-//! minutes on 2 cores. `CODDYAC_BENCH_FILES=samba,pcow` narrows the shared files (an empty
+//! Short settings (10 flat samples, 0.3 s warm-up, 1 s measurement) keep `cargo bench` within a
+//! few minutes on 2 cores. `CODDYAC_BENCH_FILES=samba,pcow` narrows the shared files (an empty
 //! value skips them); `CODDYAC_BENCH_LARGE=off` skips the large animation. The encoder-side
 //! stages (connectivity, clustering, PCA, basis and feature coding, entropy coding) are
 //! measured through the public API on the same inputs the encoder gives them; the large
@@ -18,7 +18,7 @@ use coddyac::codec::entropy::{IntModel, RangeDecoder, RangeEncoder};
 use coddyac::codec::{self, connectivity, pca, DeblockMode, Params};
 use coddyac::deblock::DeblockParams;
 use coddyac::gltf::{self, extension, Document, ReadOptions};
-use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
+use criterion::{criterion_group, criterion_main, BatchSize, Criterion, SamplingMode};
 use std::hint::black_box;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -108,7 +108,10 @@ fn stages(c: &mut Criterion) {
     let params = Params::default();
     for s in &subjects {
         let mut g = c.benchmark_group(&s.name);
-        g.sample_size(10).warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(3));
+        // Flat sampling: 10 samples of equal iteration counts. Criterion's default (linear) mode
+        // runs 1 + 2 + … + 10 = 55 iterations of a stage slower than the measurement time
+        // (k-means and PCA of samba and crane), which made `cargo bench` take 7 minutes.
+        g.sample_size(10).sampling_mode(SamplingMode::Flat).warm_up_time(Duration::from_millis(300)).measurement_time(Duration::from_secs(1));
         let a = &s.anim;
 
         g.bench_function("gltf_read", |b| {

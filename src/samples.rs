@@ -89,7 +89,7 @@ fn animation(
 /// then a bottom and a top cap centre. Ring points run counter-clockwise in (x, z) seen
 /// the way (cos θ, sin θ) turns, with rings going up the axis, so normals point outward.
 /// Two triangles per cell of an `nx` × `ny` grid of vertices numbered row by row.
-fn grid_triangles(nx: usize, ny: usize) -> Vec<[u32; 3]> {
+pub(crate) fn grid_triangles(nx: usize, ny: usize) -> Vec<[u32; 3]> {
     let mut triangles = Vec::with_capacity(2 * (nx - 1) * (ny - 1));
     for j in 0..ny - 1 {
         for i in 0..nx - 1 {

@@ -160,9 +160,13 @@ impl<'a> SegmentGeometry<'a> {
         let cluster = self.labels[v] as usize;
         let b = &self.bases[cluster];
         let mut t = b.mean.clone();
+        // Columns as contiguous slices (the basis is column-major): the same sums in the same
+        // order, without nalgebra's strided iterators (a hot loop of the decoder).
+        let dim = t.len();
+        let columns = b.basis.as_slice();
         for (j, &q) in self.features[v].iter().enumerate() {
             let c = q as f64 * self.steps[cluster];
-            for (x, e) in t.iter_mut().zip(b.basis.column(j).iter()) {
+            for (x, e) in t.iter_mut().zip(&columns[j * dim..(j + 1) * dim]) {
                 *x += c * e;
             }
         }
@@ -242,14 +246,16 @@ impl<'a> SegmentGeometry<'a> {
 /// vertices all come before k: each triangle (k, left, right) with the triangle across
 /// the edge (left, right) and its third vertex `base`.
 pub fn parallelograms(vertex_count: usize, triangles: &[[u32; 3]]) -> Vec<Vec<[u32; 3]>> {
-    use std::collections::HashMap;
-    let mut across: HashMap<(u32, u32), Vec<u32>> = HashMap::new();
+    // Each edge's opposite vertices as one sorted list of (edge key, vertex): a binary search
+    // finds them (a map with a vector per edge cost the decoder more than its labels).
+    let key = |a: u32, b: u32| ((a.min(b) as u64) << 32) | a.max(b) as u64;
+    let mut across: Vec<(u64, u32)> = Vec::with_capacity(3 * triangles.len());
     for t in triangles {
         for e in 0..3 {
-            let (a, b, c) = (t[e], t[(e + 1) % 3], t[(e + 2) % 3]);
-            across.entry((a.min(b), a.max(b))).or_default().push(c);
+            across.push((key(t[e], t[(e + 1) % 3]), t[(e + 2) % 3]));
         }
     }
+    across.sort_unstable();
     let mut out = vec![Vec::new(); vertex_count];
     for t in triangles {
         for e in 0..3 {
@@ -257,7 +263,9 @@ pub fn parallelograms(vertex_count: usize, triangles: &[[u32; 3]]) -> Vec<Vec<[u
             if (k as usize) >= vertex_count || a >= k || b >= k {
                 continue;
             }
-            for &c in &across[&(a.min(b), a.max(b))] {
+            let edge = key(a, b);
+            let start = across.partition_point(|x| x.0 < edge);
+            for &(_, c) in across[start..].iter().take_while(|x| x.0 == edge) {
                 if c < k && c != a && c != b {
                     out[k as usize].push([a, b, c]);
                 }
@@ -273,4 +281,58 @@ pub fn parallelograms(vertex_count: usize, triangles: &[[u32; 3]]) -> Vec<Vec<[u
 
 pub fn quantise(x: f64) -> i32 {
     if x.is_finite() { x.round().clamp(-(1 << 30) as f64, (1 << 30) as f64) as i32 } else { 0 }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The map-based construction `parallelograms` replaced.
+    fn parallelograms_reference(vertex_count: usize, triangles: &[[u32; 3]]) -> Vec<Vec<[u32; 3]>> {
+        use std::collections::HashMap;
+        let mut across: HashMap<(u32, u32), Vec<u32>> = HashMap::new();
+        for t in triangles {
+            for e in 0..3 {
+                let (a, b, c) = (t[e], t[(e + 1) % 3], t[(e + 2) % 3]);
+                across.entry((a.min(b), a.max(b))).or_default().push(c);
+            }
+        }
+        let mut out = vec![Vec::new(); vertex_count];
+        for t in triangles {
+            for e in 0..3 {
+                let (k, a, b) = (t[e], t[(e + 1) % 3], t[(e + 2) % 3]);
+                if (k as usize) >= vertex_count || a >= k || b >= k {
+                    continue;
+                }
+                for &c in &across[&(a.min(b), a.max(b))] {
+                    if c < k && c != a && c != b {
+                        out[k as usize].push([a, b, c]);
+                    }
+                }
+            }
+        }
+        for list in &mut out {
+            list.sort_unstable();
+            list.dedup();
+        }
+        out
+    }
+
+    #[test]
+    fn parallelograms_match_the_map_construction() {
+        // A grid, and random soups with repeated, non-manifold and degenerate triangles.
+        let grid = crate::samples::grid_triangles(9, 7);
+        assert_eq!(parallelograms(63, &grid), parallelograms_reference(63, &grid));
+        assert!(parallelograms(63, &grid).iter().any(|l| l.len() >= 2));
+        let mut seed = 7u64;
+        let mut next = |n: u32| {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((seed >> 33) % n as u64) as u32
+        };
+        for _ in 0..20 {
+            let v = 5 + next(40);
+            let tris: Vec<[u32; 3]> = (0..next(120)).map(|_| [next(v), next(v), next(v)]).collect();
+            assert_eq!(parallelograms(v as usize, &tris), parallelograms_reference(v as usize, &tris));
+        }
+    }
 }
