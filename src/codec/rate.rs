@@ -270,7 +270,7 @@ impl<'s, 'a> Search<'s, 'a> {
             // move is tried again in the same direction, and the passes repeat while they gain.
             let most = (super::MAX_CLUSTERS as usize).min(self.anim.vertex_count.max(1));
             let fixed_clusters = self.options.fixed_clusters;
-            let moves: Vec<(&str, Box<dyn Fn(Shape) -> Option<Shape>>)> = vec![
+            let mut moves: Vec<(&str, Box<dyn Fn(Shape) -> Option<Shape>>)> = vec![
                 ("feature bits +1", Box::new(|s: Shape| (s.feature_bits < BITS_MAX).then_some(Shape { feature_bits: s.feature_bits + 1, ..s }))),
                 ("feature bits −1", Box::new(|s: Shape| (s.feature_bits > BITS_MIN).then_some(Shape { feature_bits: s.feature_bits - 1, ..s }))),
                 ("clusters ×2", Box::new(move |s: Shape| (!fixed_clusters && s.clusters * 2 <= most).then_some(Shape { clusters: s.clusters * 2, ..s }))),
@@ -278,6 +278,14 @@ impl<'s, 'a> Search<'s, 'a> {
                 ("basis bits −1", Box::new(|s: Shape| (s.delta > -4).then_some(Shape { delta: s.delta - 1, ..s }))),
                 ("basis bits +1", Box::new(|s: Shape| (s.delta < 3).then_some(Shape { delta: s.delta + 1, ..s }))),
             ];
+            // Every cluster pays for its own basis: where the bases already outweigh the
+            // coefficients (few vertices against many frames), fewer clusters are tried first of
+            // all moves, before the budget runs out.
+            let sections = &self.encoded[b].report.sections;
+            if sections.basis > sections.features {
+                let halve = moves.remove(3);
+                moves.insert(0, halve);
+            }
             let mut improved = true;
             while improved && self.spent() < MAX_TRIALS {
                 improved = false;
