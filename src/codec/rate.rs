@@ -226,7 +226,7 @@ struct Search<'s, 'a> {
     anim: &'a Animation,
     options: &'s RateOptions,
     prepared: &'s Prepared<'a>,
-    context: &'s StedContext,
+    context: &'s StedContext<'a>,
     analyses: Vec<Analysis<'s, 'a>>,
     trials: Vec<Trial>,
     encoded: Vec<Encoded>,

@@ -162,7 +162,7 @@ pub(crate) struct Subject {
     pub mesh_space: Animation,
     pub world: Animation,
     pub transform: Matrix4<f64>,
-    pub ctx: StedContext,
+    pub ctx: StedContext<'static>,
 }
 
 impl Subject {
@@ -273,7 +273,7 @@ pub fn run(input: &Path, opts: &Options) -> Result<Summary, CompareError> {
     let transform = global_transform(&loaded.doc, r.node)?;
     let mesh_space = a.clone();
     let world = transformed(a, &transform);
-    let ctx = StedContext::new(&world, &StedParams::default()).map_err(|source| pipeline::Error::Metrics { file: file.clone(), source })?;
+    let ctx = StedContext::new_owned(&world, &StedParams::default()).map_err(|source| pipeline::Error::Metrics { file: file.clone(), source })?;
     let name = input.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "input".into());
     let subject = Subject { name, input: input.to_path_buf(), loaded, mesh_space, world, transform, ctx };
     std::fs::create_dir_all(&opts.out).map_err(io_err(&opts.out))?;

@@ -1,15 +1,20 @@
 //! STED, the spatio-temporal edge difference of Váša and Skala (2011).
 //!
-//! Everything that depends on the original only (welding, edges, neighbourhoods N(v),
-//! original edge lengths per frame, the normalisation D, the original temporal terms and
-//! their local means) is computed once in [`StedContext::new`]; scoring a decoded
-//! version then costs one pass over edges and neighbourhoods per frame.
+//! What depends on the original's topology only (welding, edges, neighbourhoods N(v), the
+//! normalisation D) is computed once in [`StedContext::new`]; the original's per-frame terms
+//! (edge lengths, their neighbourhood sums, temporal terms and their local means) are
+//! computed from the original's frames as each frame is scored, in the same order and so to
+//! the same f64 values as a cache of them would hold. Caching them took four times the
+//! original's float32 frames (F×E and 3 × F×V f64), the largest part of the encoder's peak
+//! memory; the context borrows the original's frames instead (or keeps one f32 copy,
+//! [`StedContext::new_owned`]).
 //!
 //! Vertices are the welded vertices of the original (those with identical trajectories
 //! are one vertex, see [`Animation::weld`]): the averages over V use the welded count,
 //! and a decoded welded vertex takes the position of its representative original vertex.
 
 use rayon::prelude::*;
+use std::borrow::Cow;
 
 use super::{check_pair, diameter, dist2, MetricsError};
 use crate::animation::Animation;
@@ -47,7 +52,7 @@ pub struct Sted {
 
 /// What STED needs from the original, computed once, to score many decoded versions.
 #[derive(Clone, Debug)]
-pub struct StedContext {
+pub struct StedContext<'a> {
     params: StedParams,
     /// V of the original (unwelded) layout that decoded positions use.
     vertex_count: usize,
@@ -59,21 +64,24 @@ pub struct StedContext {
     /// N(v) as compressed rows: edges `nbr_edges[nbr_start[v]..nbr_start[v + 1]]`.
     nbr_start: Vec<usize>,
     nbr_edges: Vec<u32>,
-    /// Original edge lengths l_e(f), frame-major (F × E).
-    orig_len: Vec<f64>,
-    /// Σ_{e ∈ N(v)} l_e(f), frame-major (F × W).
-    orig_len_sum: Vec<f64>,
+    /// The original's positions (`[(f * V + v) * 3 + c]`), borrowed or copied.
+    original: Cow<'a, [f32]>,
     /// D: the largest distance between two vertices of frame 0 of the original.
     diameter: f64,
-    /// Original t_v(f), frame-major (F × W); row 0 unused.
-    orig_t: Vec<f64>,
-    /// 1 / s̄_v(f), frame-major (F × W); row 0 unused.
-    inv_s_bar: Vec<f64>,
 }
 
-impl StedContext {
-    /// Precomputes the original's part of STED.
-    pub fn new(original: &Animation, params: &StedParams) -> Result<Self, MetricsError> {
+impl StedContext<'static> {
+    /// [`StedContext::new`] keeping its own f32 copy of the original's frames, for holders
+    /// that keep the context beside (not borrowing from) the original.
+    pub fn new_owned(original: &Animation, params: &StedParams) -> Result<Self, MetricsError> {
+        let c = StedContext::new(original, params)?;
+        Ok(StedContext { original: Cow::Owned(c.original.into_owned()), ..c })
+    }
+}
+
+impl<'a> StedContext<'a> {
+    /// Precomputes the original's topological part of STED; borrows its frames.
+    pub fn new(original: &'a Animation, params: &StedParams) -> Result<Self, MetricsError> {
         original.validate().map_err(|source| MetricsError::Invalid { which: "original", source })?;
         check_params(params)?;
         if original.vertex_count == 0 {
@@ -90,47 +98,6 @@ impl StedContext {
 
         let edges = unique_edges(&welding.triangles(&original.triangles));
         let (nbr_start, nbr_edges) = neighbourhoods(w_count, &edges, params.width);
-        let e_count = edges.len();
-
-        let mut orig_len = vec![0.0f64; f_count * e_count];
-        orig_len.par_chunks_mut(e_count.max(1)).enumerate().for_each(|(f, lens)| {
-            let frame = original.frame(f);
-            for (l, e) in lens.iter_mut().zip(&edges) {
-                *l = edge_length(frame, &representative, e);
-            }
-        });
-
-        let mut orig_len_sum = vec![0.0f64; f_count * w_count];
-        orig_len_sum.par_chunks_mut(w_count).enumerate().for_each(|(f, sums)| {
-            let lens = &orig_len[f * e_count..(f + 1) * e_count];
-            for (v, s) in sums.iter_mut().enumerate() {
-                *s = nbr_edges[nbr_start[v]..nbr_start[v + 1]].iter().map(|&e| lens[e as usize]).sum();
-            }
-        });
-
-        // Temporal terms of the original, in coordinates normalised by 1/D.
-        let inv_d2 = 1.0 / (diameter * diameter);
-        let dt2 = params.dt * params.dt;
-        let mut orig_t = vec![0.0f64; f_count * w_count];
-        orig_t.par_chunks_mut(w_count).enumerate().skip(1).for_each(|(f, ts)| {
-            let (prev, cur) = (original.frame(f - 1), original.frame(f));
-            for (t, &r) in ts.iter_mut().zip(&representative) {
-                let i = r as usize * 3;
-                *t = (dist2(&cur[i..i + 3], &prev[i..i + 3]) * inv_d2 + dt2).sqrt();
-            }
-        });
-        let mut inv_s_bar = vec![0.0f64; f_count * w_count];
-        inv_s_bar.par_chunks_mut(w_count).enumerate().skip(1).for_each(|(f, out)| {
-            // g in (f − window, f + window], clipped to 1 ..= F − 1.
-            let first = (f + 1).saturating_sub(params.window).max(1);
-            let last = (f + params.window).min(f_count - 1);
-            let n = (last + 1 - first) as f64;
-            for (v, o) in out.iter_mut().enumerate() {
-                let s: f64 = (first..=last).map(|g| orig_t[g * w_count + v]).sum();
-                // s̄ ≥ dt > 0, so the inverse is finite.
-                *o = n / s;
-            }
-        });
 
         Ok(StedContext {
             params: *params,
@@ -140,11 +107,8 @@ impl StedContext {
             edges,
             nbr_start,
             nbr_edges,
-            orig_len,
-            orig_len_sum,
+            original: Cow::Borrowed(&original.positions),
             diameter,
-            orig_t,
-            inv_s_bar,
         })
     }
 
@@ -253,24 +217,29 @@ impl StedContext {
         Ok(())
     }
 
+    fn original_frame(&self, f: usize) -> &[f32] {
+        let n = self.vertex_count * 3;
+        &self.original[f * n..(f + 1) * n]
+    }
+
     fn spatial_sum(&self, f: usize, decoded: &[f32]) -> f64 {
-        let e_count = self.edges.len();
-        let w_count = self.representative.len();
-        let lens = &self.orig_len[f * e_count..(f + 1) * e_count];
-        let len_sums = &self.orig_len_sum[f * w_count..(f + 1) * w_count];
-        // ed_e = (l_e − l̃_e) / l_e, or 0 where l_e = 0.
-        let ed: Vec<f64> = self
+        let orig = self.original_frame(f);
+        // Original edge lengths l_e(f) and, per edge, ed_e = (l_e − l̃_e) / l_e (0 where l_e = 0).
+        let (lens, ed): (Vec<f64>, Vec<f64>) = self
             .edges
             .iter()
-            .zip(lens)
-            .map(|(e, &l)| if l > 0.0 { (l - edge_length(decoded, &self.representative, e)) / l } else { 0.0 })
-            .collect();
+            .map(|e| {
+                let l = edge_length(orig, &self.representative, e);
+                (l, if l > 0.0 { (l - edge_length(decoded, &self.representative, e)) / l } else { 0.0 })
+            })
+            .unzip();
         let mut total = 0.0;
-        for (v, &l_sum) in len_sums.iter().enumerate() {
+        for v in 0..self.representative.len() {
+            let nbr = &self.nbr_edges[self.nbr_start[v]..self.nbr_start[v + 1]];
+            let l_sum: f64 = nbr.iter().map(|&e| lens[e as usize]).sum();
             if l_sum == 0.0 {
                 continue; // no edge of positive length: no spread
             }
-            let nbr = &self.nbr_edges[self.nbr_start[v]..self.nbr_start[v + 1]];
             let mu = nbr.iter().map(|&e| lens[e as usize] * ed[e as usize]).sum::<f64>() / l_sum;
             // Edges with l_e = 0 have weight 0, which is the l_e > 0 restriction.
             let var = nbr.iter().map(|&e| lens[e as usize] * (ed[e as usize] - mu).powi(2)).sum::<f64>() / l_sum;
@@ -279,18 +248,44 @@ impl StedContext {
         total
     }
 
+    /// t_v(g) of the original for every welded vertex v, in normalised coordinates (g ≥ 1).
+    fn original_t(&self, g: usize, out: &mut [f64]) {
+        let inv_d2 = 1.0 / (self.diameter * self.diameter);
+        let dt2 = self.params.dt * self.params.dt;
+        let (prev, cur) = (self.original_frame(g - 1), self.original_frame(g));
+        for (t, &r) in out.iter_mut().zip(&self.representative) {
+            let i = r as usize * 3;
+            *t = (dist2(&cur[i..i + 3], &prev[i..i + 3]) * inv_d2 + dt2).sqrt();
+        }
+    }
+
     fn temporal_sum(&self, f: usize, prev: &[f32], cur: &[f32]) -> f64 {
         let w_count = self.representative.len();
         let inv_d2 = 1.0 / (self.diameter * self.diameter);
         let dt2 = self.params.dt * self.params.dt;
-        let t = &self.orig_t[f * w_count..(f + 1) * w_count];
-        let inv_s = &self.inv_s_bar[f * w_count..(f + 1) * w_count];
+        // s̄_v(f) averages t_v(g) over g in (f − window, f + window], clipped to 1 ..= F − 1,
+        // summed in g order (as a sum over g per v would).
+        let first = (f + 1).saturating_sub(self.params.window).max(1);
+        let last = (f + self.params.window).min(self.frame_count - 1);
+        let n = (last + 1 - first) as f64;
+        let (mut s_sum, mut t, mut tg) = (vec![0.0f64; w_count], vec![0.0f64; w_count], vec![0.0f64; w_count]);
+        for g in first..=last {
+            self.original_t(g, &mut tg);
+            for (s, &x) in s_sum.iter_mut().zip(&tg) {
+                *s += x;
+            }
+            if g == f {
+                t.copy_from_slice(&tg);
+            }
+        }
         self.representative
             .iter()
-            .zip(t.iter().zip(inv_s))
-            .map(|(&r, (&t, &inv_s))| {
+            .zip(t.iter().zip(&s_sum))
+            .map(|(&r, (&t, &s))| {
                 let i = r as usize * 3;
                 let t_dec = (dist2(&cur[i..i + 3], &prev[i..i + 3]) * inv_d2 + dt2).sqrt();
+                // s̄ ≥ dt > 0, so the inverse is finite.
+                let inv_s = n / s;
                 (t_dec - t).abs() * inv_s
             })
             .sum()
