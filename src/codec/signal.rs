@@ -90,12 +90,34 @@ pub fn deblock_decoded(d: &mut Decoded, mode: DeblockMode, paper: &DeblockParams
     let w = welded(d);
     let vw = w.representative.len();
     let topo = DeblockTopology::new(vw, &d.welded_triangles, &w.labels)?;
-    let mut frames = welded_frames(&d.animation, &w);
-    if mode == DeblockMode::Smoothed {
-        deblock::deblock_frames_smoothed(&topo, &mut frames, vw, &params, SMOOTHING_WINDOW, flags.as_deref())?;
-    } else {
-        deblock::deblock_frames(&topo, &mut frames, vw, &params, flags.as_deref())?;
+    if mode != DeblockMode::Smoothed {
+        // Frame by frame in place, each welded as it is deblocked (what `deblock_frames` does
+        // on a welded copy of all frames, without that copy).
+        use rayon::prelude::*;
+        let fc = d.animation.frame_count;
+        if let Some(f) = &flags {
+            if f.len() != fc {
+                return Err(DeblockError::FlagCount { found: f.len(), expected: fc });
+            }
+        }
+        let n = d.animation.vertex_count * 3;
+        let (representative, welded_of) = (&w.representative, &d.welded_of);
+        return d.animation.positions.par_chunks_mut(n.max(1)).enumerate().try_for_each(|(f, frame)| {
+            let mut welded = Vec::with_capacity(3 * vw);
+            for &i in representative {
+                welded.extend_from_slice(&frame[3 * i..3 * i + 3]);
+            }
+            if !flags.as_ref().is_some_and(|e| !e[f]) {
+                deblock::deblock_frame(&topo, &mut welded, &params)?;
+            }
+            // Every frame back through the welding, as before (a welded vertex's copies agree).
+            unweld_frame(&welded, welded_of, frame);
+            Ok(())
+        });
     }
+    // The smoothing averages cluster transforms across frames: it needs them all at once.
+    let mut frames = welded_frames(&d.animation, &w);
+    deblock::deblock_frames_smoothed(&topo, &mut frames, vw, &params, SMOOTHING_WINDOW, flags.as_deref())?;
     let a = &mut d.animation;
     let n = a.vertex_count * 3;
     for fr in 0..a.frame_count {
@@ -122,19 +144,24 @@ pub fn choose_flags(original: &Animation, d: &Decoded, params: &DeblockParams, c
     let w = welded(d);
     let vw = w.representative.len();
     let topo = DeblockTopology::new(vw, &d.welded_triangles, &w.labels)?;
-    let frames = welded_frames(&d.animation, &w);
     let v = original.vertex_count;
-    frames
-        .par_chunks(3 * vw)
-        .enumerate()
-        .map(|(f, frame)| {
-            let mut candidate = frame.to_vec();
+    // Each frame is welded as it is scored (not all frames copied at once: that was the size
+    // of the frames again at the encoder's peak).
+    (0..d.animation.frame_count)
+        .into_par_iter()
+        .map(|f| {
+            let decoded = d.animation.frame(f);
+            let mut welded = Vec::with_capacity(3 * vw);
+            for &i in &w.representative {
+                welded.extend_from_slice(&decoded[3 * i..3 * i + 3]);
+            }
+            let mut candidate = welded.clone();
             let report = deblock::deblock_frame(&topo, &mut candidate, params)?;
             if report.moves.is_empty() {
                 return Ok(false);
             }
             let (mut before, mut after) = (vec![0f32; v * 3], vec![0f32; v * 3]);
-            unweld_frame(frame, &d.welded_of, &mut before);
+            unweld_frame(&welded, &d.welded_of, &mut before);
             unweld_frame(&candidate, &d.welded_of, &mut after);
             let o = original.frame(f);
             let kept = squared_error(o, &after) <= (1.0 + MAX_ERROR_GROWTH) * squared_error(o, &before);
