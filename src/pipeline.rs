@@ -235,8 +235,10 @@ pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallbac
     };
     let reordered;
     let loaded = if reorder { reordered = reorder_vertices(loaded, file)?; &reordered } else { loaded };
-    let mut doc = to_per_frame(loaded)?;
-    let slots = extension::locate(&doc, &loaded.items)?;
+    // The slots come from the per-frame document, which is then dropped and built again at the
+    // end: holding it through the coding and the report's decodes cost the frames' size again
+    // at the peak (building it twice costs a copy of the input, a few ms).
+    let slots = extension::locate(&to_per_frame(loaded)?, &loaded.items)?;
     let cerr = |source| Error::Codec { file: file.to_string(), source };
     let merr = |source| Error::Metrics { file: file.to_string(), source };
     /// One item's stream and what its report needs, without keeping a copy of the frames
@@ -295,16 +297,28 @@ pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallbac
         let mut first_frames = Vec::new();
         let mut qualities = Vec::new();
         let mut default_frames = None;
-        for mode in reported {
-            if mode == DeblockMode::Signalled && d.signalling.is_none() {
-                continue;
-            }
-            let mut x = d.clone();
+        let modes: Vec<DeblockMode> = reported.into_iter().filter(|&m| m != DeblockMode::Signalled || d.signalling.is_some()).collect();
+        // One variant at a time, each made from the decoded stream: a copy of it for all
+        // but the last, which takes the decoded stream itself unless the second pass needs it.
+        let mut d = Some(d);
+        for (k, &mode) in modes.iter().enumerate() {
+            let keep = k + 1 < modes.len() || f > i;
+            let mut x = match &d {
+                Some(src) if keep => src.clone(),
+                _ => d.take().ok_or_else(|| Error::Input(format!("{file}: internal: the decoded stream is gone")))?,
+            };
             deblock_decoded(&mut x, Some(mode), &DeblockParams::default(), file)?;
             let own = x.animation.frame(0).to_vec();
             let base = if f == i { Some(own.clone()) } else if f < i { first_of(&coded[f], mode) } else { None };
             if let Some(base) = base {
-                qualities.push((mode, measure(a, &extension::as_stored(&x.animation, &slots[i], &base), &ctx, file)?));
+                let q = if mode == default_mode {
+                    measure(a, &extension::as_stored(&x.animation, &slots[i], &base), &ctx, file)?
+                } else {
+                    // This variant is not kept: turn it into its stored form in place.
+                    extension::to_stored(&mut x.animation, &slots[i], &base);
+                    measure(a, &x.animation, &ctx, file)?
+                };
+                qualities.push((mode, q));
             }
             first_frames.push((mode, own));
             if mode == default_mode {
@@ -312,7 +326,7 @@ pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallbac
             }
         }
         let default_frames = default_frames.ok_or_else(|| Error::Input(format!("{file}: internal: the default deblocking variant is missing")))?;
-        let decoded = (f > i).then_some(d);
+        let decoded = if f > i { d } else { None };
         coded.push(Coded { encoded: e, params, rate, default_frames, first_frames, qualities, decoded, flagged_frames, encode_seconds, decode_seconds });
     }
     // Second pass for items whose filling stream came after them.
@@ -324,7 +338,8 @@ pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallbac
             let mut x = d.clone();
             deblock_decoded(&mut x, Some(mode), &DeblockParams::default(), file)?;
             if let Some(base) = first_of(&coded[f], mode) {
-                let q = measure(a, &extension::as_stored(&x.animation, &slots[i], &base), &ctx, file)?;
+                extension::to_stored(&mut x.animation, &slots[i], &base);
+                let q = measure(a, &x.animation, &ctx, file)?;
                 coded[i].qualities.push((mode, q));
             }
         }
@@ -359,6 +374,7 @@ pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallbac
         });
     }
     // The accessors' min/max describe what a decoder gives by default.
+    let mut doc = to_per_frame(loaded)?;
     let (streams, decoded_frames): (Vec<Vec<u8>>, Vec<Animation>) = coded.into_iter().map(|c| (c.encoded.bytes, c.default_frames)).unzip();
     let attachments: Vec<extension::Attachment> = slots
         .into_iter()

@@ -139,14 +139,20 @@ fn deltas(frame: &[f32], base: &[f32]) -> Vec<f32> {
 /// encoder measures, so that its figures are those of the decoded file.
 pub fn as_stored(frames: &Animation, slots: &FrameSlots, base: &[f32]) -> Animation {
     let mut out = frames.clone();
-    for k in 0..out.frame_count.min(slots.frame_count) {
-        let stored = match slots.target_of(k) {
+    to_stored(&mut out, slots, base);
+    out
+}
+
+/// [`as_stored`] in place (each frame's stored form depends on that frame and `base` only),
+/// for callers that do not keep the frames as decoded.
+pub fn to_stored(frames: &mut Animation, slots: &FrameSlots, base: &[f32]) {
+    for k in 0..frames.frame_count.min(slots.frame_count) {
+        let stored: Vec<f32> = match slots.target_of(k) {
             None => base.to_vec(),
             Some(_) => deltas(frames.frame(k), base).iter().zip(base).map(|(d, b)| b + d).collect(),
         };
-        out.frame_mut(k).copy_from_slice(&stored);
+        frames.frame_mut(k).copy_from_slice(&stored);
     }
-    out
 }
 
 fn strip_data(doc: &mut Document, accessor: usize) {
