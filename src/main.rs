@@ -277,7 +277,31 @@ fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
 
 type Result<T> = std::result::Result<T, String>;
 
+/// glibc's malloc raises its mmap threshold each time it frees a large mapped block (up to
+/// 32 MiB), after which blocks of the frames' size come from its heaps and stay resident once
+/// freed: on samba that kept ~80 MiB beyond the live heap at the peak. A fixed threshold turns
+/// that adjustment off; it can only be set before the process starts (`GLIBC_TUNABLES`; the
+/// crate has no unsafe code for `mallopt`), so the process runs itself once more with it.
+/// Other C libraries ignore the variable; a failed exec just carries on.
+#[cfg(target_os = "linux")]
+fn with_fixed_mmap_threshold() {
+    use std::os::unix::process::CommandExt;
+    const TUNABLE: &str = "glibc.malloc.mmap_threshold";
+    let current = std::env::var("GLIBC_TUNABLES").unwrap_or_default();
+    if current.contains(TUNABLE) {
+        return;
+    }
+    let Ok(exe) = std::env::current_exe() else { return };
+    let tunables = if current.is_empty() { format!("{TUNABLE}=131072") } else { format!("{current}:{TUNABLE}=131072") };
+    let mut args = std::env::args_os();
+    let Some(arg0) = args.next() else { return };
+    // Only returns on failure.
+    let _ = std::process::Command::new(exe).arg0(arg0).args(args).env("GLIBC_TUNABLES", tunables).exec();
+}
+
 fn main() -> ExitCode {
+    #[cfg(target_os = "linux")]
+    with_fixed_mmap_threshold();
     let cli = Cli::parse();
     match run(cli.command) {
         Ok(()) => ExitCode::SUCCESS,

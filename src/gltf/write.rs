@@ -233,8 +233,9 @@ pub fn write_per_frame(doc: &mut Document, items: &[(AnimationRef, Animation)]) 
         // Choose a base per primitive and compute the deltas of every frame.
         struct Plan {
             base: Vec<f32>,
-            /// deltas[c][k]
-            deltas: Vec<Vec<Vec<f32>>>,
+            /// The item of each clip; the deltas of its frames are computed as they are written
+            /// (holding them all took the frames' size again while the buffer grew).
+            anims: Vec<usize>,
             from_frame0: bool,
         }
         let mut plans: BTreeMap<usize, Plan> = BTreeMap::new();
@@ -245,11 +246,7 @@ pub fn write_per_frame(doc: &mut Document, items: &[(AnimationRef, Animation)]) 
             let original = read_finite(doc, pos, 3, &format!("{mpath}.primitives[{p}].attributes.POSITION"))?.values;
             let base = choose_base(&frames, &original);
             let from_frame0 = base.iter().zip(frames[0]).all(|(a, b)| a.to_bits() == b.to_bits());
-            let ds = anims
-                .iter()
-                .map(|a| (0..a.frame_count).map(|k| deltas(&base, a.frame(k)).0).collect())
-                .collect();
-            let plan = Plan { base, deltas: ds, from_frame0 };
+            let plan = Plan { base, anims: row.iter().map(|i| i.expect("checked")).collect(), from_frame0 };
             plans.insert(p, plan);
         }
         // A single frame still gets one target (zero deltas) and a one-key clip, so that it
@@ -264,6 +261,15 @@ pub fn write_per_frame(doc: &mut Document, items: &[(AnimationRef, Animation)]) 
             .filter(|&(c, k)| need_first || (c, k) != (0, 0))
             .collect();
         let t_count = targets.len();
+        // Room for what is appended below (base and targets of each planned primitive, each view
+        // padded to 4 bytes), so that the buffer is not reallocated at twice its size on the way.
+        // The clips' times and weights follow (a little room to spare for their padding).
+        let appended: usize = plans.values().map(|p| (1 + t_count) * (p.base.len() * 4 + 3)).sum::<usize>()
+            + frames_of_clip.iter().map(|a| a.frame_count * (1 + t_count) * 4 + 64).sum::<usize>()
+            + 4096;
+        if let Some(b) = doc.buffers.first_mut() {
+            b.reserve_exact(appended);
+        }
 
         // Write the primitives.
         let mut new_prims = prims.clone();
@@ -275,7 +281,10 @@ pub fn write_per_frame(doc: &mut Document, items: &[(AnimationRef, Animation)]) 
                     pj["attributes"]["POSITION"] = json!(base_acc);
                     targets
                         .iter()
-                        .map(|&(c, k)| json!({"POSITION": add_float_accessor(doc, &plan.deltas[c][k], "VEC3", 3, Some(ARRAY_BUFFER), true)}))
+                        .map(|&(c, k)| {
+                            let d = deltas(&plan.base, items[plan.anims[c]].1.frame(k)).0;
+                            json!({"POSITION": add_float_accessor(doc, &d, "VEC3", 3, Some(ARRAY_BUFFER), true)})
+                        })
                         .collect()
                 }
                 None => {
