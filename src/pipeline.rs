@@ -119,7 +119,7 @@ fn document_for(anim: &Animation, name: &str) -> (Document, AnimationRef) {
 
 /// The input in the standard per-frame layout.
 pub fn to_per_frame(loaded: &Loaded) -> Result<Document, Error> {
-    let mut doc = loaded.doc.clone();
+    let mut doc = loaded.doc.clone_with_room(gltf::per_frame_room(&loaded.items));
     gltf::write_per_frame(&mut doc, &loaded.items)?;
     Ok(doc)
 }

@@ -116,6 +116,10 @@ pub fn deblock_decoded(d: &mut Decoded, mode: DeblockMode, paper: &DeblockParams
         });
     }
     // The smoothing averages cluster transforms across frames: it needs them all at once.
+    // Where nothing is welded the frames are their own welded copy: smooth them in place.
+    if vw == d.animation.vertex_count && w.representative.iter().enumerate().all(|(i, &r)| r == i) {
+        return deblock::deblock_frames_smoothed(&topo, &mut d.animation.positions, vw, &params, SMOOTHING_WINDOW, flags.as_deref()).map(|_| ());
+    }
     let mut frames = welded_frames(&d.animation, &w);
     deblock::deblock_frames_smoothed(&topo, &mut frames, vw, &params, SMOOTHING_WINDOW, flags.as_deref())?;
     let a = &mut d.animation;

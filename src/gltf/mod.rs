@@ -24,7 +24,7 @@ pub mod extension;
 pub mod reorder;
 pub use accessor::{read_accessor_f32, read_accessor_u32, AccessorData};
 pub use read::{find_animations, read_animation, AnimationRef, Layout, ReadOptions};
-pub use write::{document_from_animation, write_per_frame};
+pub use write::{document_from_animation, per_frame_room, write_per_frame};
 
 use base64::Engine as _;
 use serde_json::{json, Map, Value};
@@ -444,6 +444,22 @@ impl Document {
     /// (meshes incl. targets, skins, animations, sparse, images, EXT_mesh_gpu_instancing,
     /// and every `bufferView` key inside an `extensions` object, e.g. Draco or ours),
     /// and repacks all bytes into buffer 0.
+    /// A copy with room for `extra` more bytes in buffer 0, so that appending them does not
+    /// reallocate (a reallocation holds the old and the doubled buffer at once).
+    pub fn clone_with_room(&self, extra: usize) -> Document {
+        let buffers = self
+            .buffers
+            .iter()
+            .enumerate()
+            .map(|(i, b)| {
+                let mut c = Vec::with_capacity(b.len() + if i == 0 { extra } else { 0 });
+                c.extend_from_slice(b);
+                c
+            })
+            .collect();
+        Document { json: self.json.clone(), buffers, name: self.name.clone(), path: self.path.clone(), base_dir: self.base_dir.clone(), glb: self.glb }
+    }
+
     pub fn compact(&mut self) -> Result<(), GltfError> {
         // Accessor references, as mutable JSON slots.
         let n_acc = self.list("accessors").len();

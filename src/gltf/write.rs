@@ -150,6 +150,13 @@ fn clip_key(r: &AnimationRef) -> ClipKey {
 
 /// Replaces each referenced animated primitive and clip by the per-frame layout (see the
 /// module notes), then compacts the document.
+/// At least the bytes [`write_per_frame`] appends to buffer 0 for `items` (base and targets of
+/// every primitive, times and weights, padding), for [`Document::clone_with_room`].
+pub fn per_frame_room(items: &[(AnimationRef, Animation)]) -> usize {
+    let frames: usize = items.iter().map(|(_, a)| a.frame_count).sum();
+    items.iter().map(|(_, a)| (frames + 1) * (a.vertex_count * 12 + 3)).sum::<usize>() + (frames + 1) * (frames + 1) * 4 + 64 * (frames + 1) + 4096
+}
+
 pub fn write_per_frame(doc: &mut Document, items: &[(AnimationRef, Animation)]) -> Result<(), GltfError> {
     let n_nodes = doc.list("nodes").len();
     // Check the items against the document before changing anything.
