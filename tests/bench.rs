@@ -176,3 +176,19 @@ fn decoding_is_the_same_for_one_and_two_threads() {
         assert!(kg < 5.0, "{name}/{segment}: KG {kg}");
     }
 }
+
+/// The encoder's peak memory (after loading) on a generated sample large enough that the
+/// process's fixed ~10 MiB is under half the float32 frames: 12.7× before the STED context
+/// stopped caching 4× the frames in f64 and the signalling stopped copying all frames,
+/// 6.8× after (2 threads, this machine). The bound sits between, so that a cache or a copy of
+/// the frames of that size coming back fails here.
+#[test]
+fn encode_peak_memory_stays_below_eight_times_the_frames() {
+    if !std::path::Path::new("/proc/self/status").exists() {
+        return; // peaks are read from /proc
+    }
+    let v = run(&["bench", "large-40000x60", "--threads", "2", "--repeat", "1", "--json"]);
+    let b = &v["files"][0];
+    let ratio = f(b, "encode_peak_over_float32");
+    assert!(ratio < 8.0, "encode peak {ratio:.2}× the float32 frames ({} bytes)", b["float32_bytes"]);
+}
