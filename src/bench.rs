@@ -379,10 +379,25 @@ fn run_all(tool: &Path, jobs: &[Vec<&OsStr>], what: &str) -> Result<(), CompareE
     jobs.par_iter().try_for_each(|args| compare::run_tool(tool, args, what))
 }
 
+/// The Python that has DracoPy: `CODDYAC_PYTHON`, else the venv `setup.sh` makes
+/// (`tools/venv`, under the current directory, beside the executable's checkout or in this
+/// crate's source tree), else `python3` on PATH.
+fn python() -> PathBuf {
+    if let Some(p) = std::env::var_os("CODDYAC_PYTHON") {
+        return PathBuf::from(p);
+    }
+    let mut roots = vec![PathBuf::from(".")];
+    if let Some(root) = std::env::current_exe().ok().as_deref().and_then(Path::parent).and_then(Path::parent).and_then(Path::parent) {
+        roots.push(root.to_path_buf());
+    }
+    roots.push(PathBuf::from(env!("CARGO_MANIFEST_DIR")));
+    roots.iter().map(|r| r.join("tools/venv/bin/python3")).find(|p| p.is_file()).unwrap_or_else(|| PathBuf::from("python3"))
+}
+
 /// Seconds DracoPy takes to decode `files` in one process (see `tools/draco-decode-time.py`).
 fn dracopy_time(files: &[PathBuf], repeat: usize) -> Option<f64> {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/draco-decode-time.py");
-    let out = std::process::Command::new("python3").arg(&script).arg("--repeat").arg(repeat.max(1).to_string()).args(files).output().ok()?;
+    let out = std::process::Command::new(python()).arg(&script).arg("--repeat").arg(repeat.max(1).to_string()).args(files).output().ok()?;
     if !out.status.success() {
         return None;
     }
@@ -450,7 +465,7 @@ fn compare_in(input: &Path, file: &str, dir: &Path, tools: &Tools, repeat: usize
             draco_seconds = Some(best_of(repeat, || run_all(dec, &jobs, file))?);
             dracopy_seconds = dracopy_time(&drc, repeat);
             if dracopy_seconds.is_none() {
-                notes.push("DracoPy (pip install DracoPy numpy) not found: no library-call Draco figure".into());
+                notes.push("DracoPy not found (`bash setup.sh` installs it in tools/venv; CODDYAC_PYTHON names another Python): no library-call Draco figure".into());
             }
             // Start-up: the same number of runs on one triangle.
             let tiny = dir.join("tiny.ply");

@@ -114,7 +114,12 @@ fn decoder_comparison_has_every_figure() {
         assert!(s > 0.0 && up > 0.0 && d.draco_bytes.unwrap() > 0);
         assert!((d.draco_over_ours.unwrap() - s / d.ours_seconds).abs() < 1e-9);
         assert!((d.draco_minus_startup_over_ours.unwrap() - (s - up).max(0.0) / d.ours_seconds).abs() < 1e-9);
-        // DracoPy is optional (pip): where present, its figure and ratio are there too.
+        // DracoPy: `setup.sh` installs it in tools/venv, and where that venv is there (as in CI)
+        // its figure and ratio must be too.
+        let venv = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/venv/bin/python3");
+        if venv.is_file() {
+            assert!(d.dracopy_seconds.is_some(), "tools/venv exists but DracoPy gave no figure: {:?}", d.notes);
+        }
         if let Some(p) = d.dracopy_seconds {
             assert!(p > 0.0 && (d.dracopy_over_ours.unwrap() - p / d.ours_seconds).abs() < 1e-9);
         }

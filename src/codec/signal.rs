@@ -87,30 +87,36 @@ pub fn deblock_decoded(d: &mut Decoded, mode: DeblockMode, paper: &DeblockParams
         (DeblockMode::Paper, _) | (DeblockMode::Smoothed, None) => (*paper, None),
         (DeblockMode::Signalled | DeblockMode::Smoothed, Some(s)) => (s.params, Some(s.flags.clone())),
     };
+    let fc = d.animation.frame_count;
+    if let Some(f) = &flags {
+        if f.len() != fc {
+            return Err(DeblockError::FlagCount { found: f.len(), expected: fc });
+        }
+        // Nothing flagged (the usual case at higher rates): nothing to do, not even the topology.
+        if mode != DeblockMode::Smoothed && !f.iter().any(|&x| x) {
+            return Ok(());
+        }
+    }
     let w = welded(d);
     let vw = w.representative.len();
     let topo = DeblockTopology::new(vw, &d.welded_triangles, &w.labels)?;
     if mode != DeblockMode::Smoothed {
         // Frame by frame in place, each welded as it is deblocked (what `deblock_frames` does
-        // on a welded copy of all frames, without that copy).
+        // on a welded copy of all frames, without that copy). A frame not flagged is left as
+        // it is: the decoder gives a welded vertex's copies the same position, so welding it
+        // and back would change nothing.
         use rayon::prelude::*;
-        let fc = d.animation.frame_count;
-        if let Some(f) = &flags {
-            if f.len() != fc {
-                return Err(DeblockError::FlagCount { found: f.len(), expected: fc });
-            }
-        }
         let n = d.animation.vertex_count * 3;
         let (representative, welded_of) = (&w.representative, &d.welded_of);
         return d.animation.positions.par_chunks_mut(n.max(1)).enumerate().try_for_each(|(f, frame)| {
+            if flags.as_ref().is_some_and(|e| !e[f]) {
+                return Ok(());
+            }
             let mut welded = Vec::with_capacity(3 * vw);
             for &i in representative {
                 welded.extend_from_slice(&frame[3 * i..3 * i + 3]);
             }
-            if !flags.as_ref().is_some_and(|e| !e[f]) {
-                deblock::deblock_frame(&topo, &mut welded, &params)?;
-            }
-            // Every frame back through the welding, as before (a welded vertex's copies agree).
+            deblock::deblock_frame(&topo, &mut welded, &params)?;
             unweld_frame(&welded, welded_of, frame);
             Ok(())
         });
