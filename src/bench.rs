@@ -82,6 +82,11 @@ pub struct FileBench {
     pub write_frames_seconds: f64,
     /// decode_seconds / write_frames_seconds.
     pub decode_over_write_frames: f64,
+    /// Time to write them into memory already written once (no page faults: bandwidth alone),
+    /// the stricter floor; it does not depend on how the allocator hands out fresh pages.
+    pub write_frames_touched_seconds: f64,
+    /// decode_seconds / write_frames_touched_seconds.
+    pub decode_over_write_frames_touched: f64,
     /// Peak resident memory of the decode: of a fresh `coddyac` process decoding the compressed
     /// file (`decode_peak_fresh_process`), else of this process after a reset of its high-water mark.
     pub decode_peak_rss_bytes: Option<u64>,
@@ -155,12 +160,27 @@ fn add_times(a: &mut DecodeTimes, b: &DecodeTimes) {
 /// Seconds to write `frames` into freshly allocated memory (page faults included, as a
 /// decoder that allocates its output pays them): the floor of any decoder's time.
 pub fn write_frames_seconds(frames: &[f32], repeat: usize) -> f64 {
+    write_frames(frames, repeat, false)
+}
+
+/// [`write_frames_seconds`] into one buffer written once beforehand (no page faults).
+pub fn write_frames_touched_seconds(frames: &[f32], repeat: usize) -> f64 {
+    write_frames(frames, repeat, true)
+}
+
+fn write_frames(frames: &[f32], repeat: usize, touched: bool) -> f64 {
+    let mut buffer = if touched { frames.to_vec() } else { Vec::new() };
     let mut best = f64::INFINITY;
     for _ in 0..repeat.max(1) {
         let t = Instant::now();
-        let mut out = vec![0f32; frames.len()];
-        out.copy_from_slice(frames);
-        std::hint::black_box(&out);
+        if touched {
+            buffer.copy_from_slice(frames);
+            std::hint::black_box(&buffer);
+        } else {
+            let mut out = vec![0f32; frames.len()];
+            out.copy_from_slice(frames);
+            std::hint::black_box(&out);
+        }
         best = best.min(t.elapsed().as_secs_f64());
     }
     best
@@ -294,6 +314,7 @@ fn bench_loaded(loaded: Loaded, file: &str, load_seconds: f64, opts: &BenchOptio
         let _ = std::fs::remove_file(&scratch);
     }
     let write_frames = frames.iter().map(|a| write_frames_seconds(&a.positions, opts.repeat)).sum::<f64>();
+    let write_touched = frames.iter().map(|a| write_frames_touched_seconds(&a.positions, opts.repeat.max(3))).sum::<f64>();
     Ok(FileBench {
         file: file.to_string(),
         threads: rayon::current_num_threads(),
@@ -313,6 +334,8 @@ fn bench_loaded(loaded: Loaded, file: &str, load_seconds: f64, opts: &BenchOptio
         decode_stages,
         write_frames_seconds: write_frames,
         decode_over_write_frames: if write_frames > 0.0 { decode_seconds / write_frames } else { 0.0 },
+        write_frames_touched_seconds: write_touched,
+        decode_over_write_frames_touched: if write_touched > 0.0 { decode_seconds / write_touched } else { 0.0 },
         decode_peak_rss_bytes,
         decode_peak_fresh_process,
         encode_peak_over_float32: ratio(encode_peak_rss_bytes, float32_bytes),
@@ -601,7 +624,7 @@ fn mib(b: Option<u64>) -> String {
 pub fn describe(b: &FileBench) -> String {
     let st = &b.decode_stages;
     format!(
-        "{}: {} vertex-frames ({} vertices), {} thread(s)\n  encode {:.3} s codec ({:.2} M vertex-frames/s), {} whole command, peak RSS {} ({:.2}× the float32 frames)\n  decode {:.3} s ({:.2} M vertex-frames/s; {:.1}× writing the float32 frames, {:.4} s), peak RSS {} ({:.2}× the float32 frames)\n  decode stages: parse {:.4}, connectivity {:.4}, labels {:.4}, entropy {:.4}, reconstruction {:.4}, layout {:.4}, deblock {:.4}, write {:.4} s\n  stream {} bytes, compressed file {} bytes",
+        "{}: {} vertex-frames ({} vertices), {} thread(s)\n  encode {:.3} s codec ({:.2} M vertex-frames/s), {} whole command, peak RSS {} ({:.2}× the float32 frames)\n  decode {:.3} s ({:.2} M vertex-frames/s; {:.1}× writing the float32 frames into fresh memory, {:.4} s; {:.1}× into memory written before, {:.4} s), peak RSS {} ({:.2}× the float32 frames)\n  decode stages: parse {:.4}, connectivity {:.4}, labels {:.4}, entropy {:.4}, reconstruction {:.4}, layout {:.4}, deblock {:.4}, write {:.4} s\n  stream {} bytes, compressed file {} bytes",
         b.file,
         b.vertex_frames,
         b.vertices,
@@ -615,6 +638,8 @@ pub fn describe(b: &FileBench) -> String {
         b.decode_vertex_frames_per_second / 1e6,
         b.decode_over_write_frames,
         b.write_frames_seconds,
+        b.decode_over_write_frames_touched,
+        b.write_frames_touched_seconds,
         mib(b.decode_peak_rss_bytes),
         b.decode_peak_over_float32.unwrap_or(f64::NAN),
         st.parse,

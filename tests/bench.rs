@@ -37,6 +37,7 @@ fn check_file(b: &Value, vertices: f64, frames: f64) {
     assert!((f(b, "encode_vertex_frames_per_second") * f(b, "encode_seconds") / vf - 1.0).abs() < 1e-9);
     assert!((f(b, "decode_vertex_frames_per_second") * f(b, "decode_seconds") / vf - 1.0).abs() < 1e-9);
     assert!((f(b, "decode_over_write_frames") * f(b, "write_frames_seconds") / f(b, "decode_seconds") - 1.0).abs() < 1e-9);
+    assert!((f(b, "decode_over_write_frames_touched") * f(b, "write_frames_touched_seconds") / f(b, "decode_seconds") - 1.0).abs() < 1e-9);
     assert!(f(b, "compressed_file_bytes") >= f(b, "stream_bytes"));
     // Stage times sum to no more than the run they come from.
     let st = &b["decode_stages"];
