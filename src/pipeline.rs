@@ -119,9 +119,57 @@ fn document_for(anim: &Animation, name: &str) -> (Document, AnimationRef) {
 
 /// The input in the standard per-frame layout.
 pub fn to_per_frame(loaded: &Loaded) -> Result<Document, Error> {
-    let mut doc = loaded.doc.clone_with_room(gltf::per_frame_room(&loaded.items));
-    gltf::write_per_frame(&mut doc, &loaded.items)?;
+    to_per_frame_with(loaded, true)
+}
+
+/// [`to_per_frame`]; without `with_frames`, the frames' accessors without their data
+/// (see [`gltf::write_per_frame_with`]).
+fn to_per_frame_with(loaded: &Loaded, with_frames: bool) -> Result<Document, Error> {
+    let mut doc = loaded.doc.clone_with_room(gltf::per_frame_room_with(&loaded.items, with_frames));
+    gltf::write_per_frame_with(&mut doc, &loaded.items, with_frames)?;
     Ok(doc)
+}
+
+impl Loaded {
+    /// Drops from the input document the data of the accessors that encoding replaces and
+    /// nothing else uses: the morph targets of the animated primitives (every primitive of
+    /// a mesh with targets is among the items, or `write_per_frame` refuses it). They were
+    /// read into `items` already and would otherwise stay in memory (their size is that of
+    /// the frames) through the whole encode. The encoded file is the same.
+    pub fn drop_replaced_data(&mut self) -> Result<(), Error> {
+        let mut from_targets: std::collections::BTreeMap<usize, usize> = Default::default();
+        let mut seen = std::collections::BTreeSet::new();
+        for (r, _) in &self.items {
+            if !seen.insert((r.mesh, r.primitive)) {
+                continue;
+            }
+            let targets = self.doc.json.pointer(&format!("/meshes/{}/primitives/{}/targets", r.mesh, r.primitive)).and_then(serde_json::Value::as_array);
+            for t in targets.into_iter().flatten() {
+                for v in t.as_object().into_iter().flat_map(|o| o.values()) {
+                    if let Some(i) = v.as_u64() {
+                        *from_targets.entry(i as usize).or_default() += 1;
+                    }
+                }
+            }
+        }
+        let all = self.doc.accessor_ref_counts();
+        let mut dropped = false;
+        for (i, n) in from_targets {
+            // Used elsewhere too (another primitive, a sampler…): kept.
+            if all.get(&i) != Some(&n) {
+                continue;
+            }
+            if let Some(a) = self.doc.list_mut("accessors").get_mut(i).and_then(serde_json::Value::as_object_mut) {
+                // A sparse accessor's views are kept (they are few bytes); its base is dropped.
+                dropped |= a.remove("bufferView").is_some();
+                a.remove("byteOffset");
+            }
+        }
+        if dropped {
+            self.doc.compact()?;
+        }
+        Ok(())
+    }
 }
 
 pub use crate::codec::DeblockMode;
@@ -235,10 +283,13 @@ pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallbac
     };
     let reordered;
     let loaded = if reorder { reordered = reorder_vertices(loaded, file)?; &reordered } else { loaded };
-    // The slots come from the per-frame document, which is then dropped and built again at the
-    // end: holding it through the coding and the report's decodes cost the frames' size again
-    // at the peak (building it twice costs a copy of the input, a few ms).
-    let slots = extension::locate(&to_per_frame(loaded)?, &loaded.items)?;
+    // The per-frame document without the frames' data (what `attach` leaves of them): the slots
+    // come from it and the streams go into it at the end. With `fallback` the file keeps the
+    // frames, and that document is built in full at the end instead (holding it through the
+    // coding and the report's decodes would cost the frames' size again at the peak).
+    let shell = to_per_frame_with(loaded, false)?;
+    let slots = extension::locate(&shell, &loaded.items)?;
+    let mut shell = if fallback { None } else { Some(shell) };
     let cerr = |source| Error::Codec { file: file.to_string(), source };
     let merr = |source| Error::Metrics { file: file.to_string(), source };
     /// One item's stream and what its report needs, without keeping a copy of the frames
@@ -247,8 +298,11 @@ pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallbac
         encoded: codec::Encoded,
         params: Params,
         rate: Option<RateReport>,
-        /// The frames as a decoder gives them by default (for the accessors' bounds).
-        default_frames: Animation,
+        /// The deblocking a decoder applies by default: the accessors' min/max describe its frames.
+        default_mode: DeblockMode,
+        /// The bounds of those frames' target deltas against the primitive's POSITION (what
+        /// `attach` needs of them; the frames themselves are not kept).
+        target_bounds: Option<Vec<extension::Bounds>>,
         /// Frame 0 under each reported mode: the base that `as_stored` takes from the
         /// primitive's filling stream.
         first_frames: Vec<(DeblockMode, Vec<f32>)>,
@@ -262,11 +316,12 @@ pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallbac
     let reported = [DeblockMode::Off, DeblockMode::Paper, DeblockMode::Smoothed, DeblockMode::Signalled];
     // The figures are those of the decoded file: frames as its accessors hold them, against the
     // POSITION that the primitive's filling stream gives (as `extension::attach` picks it).
-    let filler = |i: usize| {
-        let same = |j: &usize| slots[*j].mesh == slots[i].mesh && slots[*j].primitive == slots[i].primitive;
-        (0..slots.len()).filter(same).find(|&j| slots[j].base_frame).or_else(|| (0..slots.len()).find(same)).unwrap_or(i)
-    };
+    let filler = |i: usize| extension::position_filler(&slots, i);
     let first_of = |c: &Coded, mode: DeblockMode| c.first_frames.iter().find(|x| x.0 == mode).map(|x| x.1.clone());
+    // The POSITION of the decoded file: the filling stream's frame 0 as decoded by default.
+    fn position_of(c: &Coded) -> Option<&Vec<f32>> {
+        c.first_frames.iter().find(|x| x.0 == c.default_mode).map(|x| &x.1)
+    }
     let mut coded: Vec<Coded> = Vec::with_capacity(loaded.items.len());
     for (i, (_, a)) in loaded.items.iter().enumerate() {
         let t = Instant::now();
@@ -296,7 +351,7 @@ pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallbac
         let ctx = StedContext::new(a, &StedParams::default()).map_err(merr)?;
         let mut first_frames = Vec::new();
         let mut qualities = Vec::new();
-        let mut default_frames = None;
+        let mut target_bounds = None;
         let modes: Vec<DeblockMode> = reported.into_iter().filter(|&m| m != DeblockMode::Signalled || d.signalling.is_some()).collect();
         // One variant at a time, each made from the decoded stream: a copy of it for all
         // but the last, which takes the decoded stream itself unless the second pass needs it.
@@ -309,34 +364,34 @@ pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallbac
             };
             deblock_decoded(&mut x, Some(mode), &DeblockParams::default(), file)?;
             let own = x.animation.frame(0).to_vec();
+            if mode == default_mode {
+                let position = if f == i { Some(&own) } else if f < i { position_of(&coded[f]) } else { None };
+                target_bounds = position.map(|p| extension::target_bounds(&x.animation, &slots[i], p));
+            }
             let base = if f == i { Some(own.clone()) } else if f < i { first_of(&coded[f], mode) } else { None };
             if let Some(base) = base {
-                let q = if mode == default_mode {
-                    measure(a, &extension::as_stored(&x.animation, &slots[i], &base), &ctx, file)?
-                } else {
-                    // This variant is not kept: turn it into its stored form in place.
-                    extension::to_stored(&mut x.animation, &slots[i], &base);
-                    measure(a, &x.animation, &ctx, file)?
-                };
-                qualities.push((mode, q));
+                // Not kept (the bounds are taken): turned into its stored form in place.
+                extension::to_stored(&mut x.animation, &slots[i], &base);
+                qualities.push((mode, measure(a, &x.animation, &ctx, file)?));
             }
             first_frames.push((mode, own));
-            if mode == default_mode {
-                default_frames = Some(x.animation);
-            }
         }
-        let default_frames = default_frames.ok_or_else(|| Error::Input(format!("{file}: internal: the default deblocking variant is missing")))?;
         let decoded = if f > i { d } else { None };
-        coded.push(Coded { encoded: e, params, rate, default_frames, first_frames, qualities, decoded, flagged_frames, encode_seconds, decode_seconds });
+        coded.push(Coded { encoded: e, params, rate, default_mode, target_bounds, first_frames, qualities, decoded, flagged_frames, encode_seconds, decode_seconds });
     }
     // Second pass for items whose filling stream came after them.
     for i in 0..coded.len() {
         let Some(d) = coded[i].decoded.take() else { continue };
         let (f, a) = (filler(i), &loaded.items[i].1);
         let ctx = StedContext::new(a, &StedParams::default()).map_err(merr)?;
-        for (mode, _) in coded[i].first_frames.clone() {
+        let modes: Vec<DeblockMode> = coded[i].first_frames.iter().map(|x| x.0).collect();
+        for mode in modes {
             let mut x = d.clone();
             deblock_decoded(&mut x, Some(mode), &DeblockParams::default(), file)?;
+            if mode == coded[i].default_mode {
+                let bounds = position_of(&coded[f]).map(|p| extension::target_bounds(&x.animation, &slots[i], p));
+                coded[i].target_bounds = bounds;
+            }
             if let Some(base) = first_of(&coded[f], mode) {
                 extension::to_stored(&mut x.animation, &slots[i], &base);
                 let q = measure(a, &x.animation, &ctx, file)?;
@@ -374,15 +429,18 @@ pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallbac
         });
     }
     // The accessors' min/max describe what a decoder gives by default.
-    let mut doc = to_per_frame(loaded)?;
-    let (streams, decoded_frames): (Vec<Vec<u8>>, Vec<Animation>) = coded.into_iter().map(|c| (c.encoded.bytes, c.default_frames)).unzip();
-    let attachments: Vec<extension::Attachment> = slots
-        .into_iter()
-        .zip(streams)
-        .zip(&decoded_frames)
-        .map(|((slots, stream), decoded)| extension::Attachment { slots, stream, decoded })
-        .collect();
-    extension::attach_with(&mut doc, &attachments, fallback)?;
+    let mut doc = match shell.take() {
+        Some(d) => d,
+        None => to_per_frame(loaded)?,
+    };
+    let mut attachments = Vec::with_capacity(coded.len());
+    for (slots, c) in slots.into_iter().zip(coded) {
+        let internal = |what: &str| Error::Input(format!("{file}: internal: {what} of meshes[{}].primitives[{}] missing", slots.mesh, slots.primitive));
+        let frame0 = position_of(&c).cloned().ok_or_else(|| internal("the default frame 0"))?;
+        let target_bounds = c.target_bounds.ok_or_else(|| internal("the target bounds"))?;
+        attachments.push(extension::BoundedAttachment { slots, stream: c.encoded.bytes, frame0, target_bounds });
+    }
+    extension::attach_bounded(&mut doc, &attachments, fallback)?;
     Ok((doc, reports))
 }
 

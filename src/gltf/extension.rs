@@ -118,13 +118,6 @@ fn accessor_mut<'a>(doc: &'a mut Document, i: usize) -> &'a mut Map<String, Valu
     doc.list_mut("accessors")[i].as_object_mut().expect("accessor is an object")
 }
 
-fn set_min_max(doc: &mut Document, accessor: usize, values: &[f32]) {
-    let (lo, hi) = bounds(values);
-    let a = accessor_mut(doc, accessor);
-    a.insert("min".into(), json!(lo));
-    a.insert("max".into(), json!(hi));
-}
-
 /// Target deltas such that `base + delta` in f32 gives the decoded frame bit for bit wherever
 /// some f32 delta does (plain `x - b` can round off by an ulp, so the saved file would not hold
 /// the frames the encoder measured); elsewhere the nearest delta.
@@ -189,6 +182,40 @@ pub struct Attachment<'a> {
     pub decoded: &'a Animation,
 }
 
+/// Coordinate-wise min and max of VEC3 values, as the accessors' `min`/`max` hold them.
+pub type Bounds = ([f32; 3], [f32; 3]);
+
+/// One stream to attach with only what [`attach_bounded`] needs of its decoded frames: frame 0
+/// (the POSITION when this stream fills it) and the bounds of each target's deltas against the
+/// primitive's POSITION (see [`target_bounds`]), so that the caller need not keep the frames.
+pub struct BoundedAttachment {
+    pub slots: FrameSlots,
+    pub stream: Vec<u8>,
+    pub frame0: Vec<f32>,
+    /// One per frame stored as a target, in frame order.
+    pub target_bounds: Vec<Bounds>,
+}
+
+/// Which stream of a primitive fills its POSITION with its decoded frame 0: the one with a
+/// base frame, else the first (`list` in the order the streams are attached).
+fn filling(list: &[&FrameSlots]) -> usize {
+    list.iter().position(|s| s.base_frame).unwrap_or(0)
+}
+
+/// The frame 0 that fills POSITION for each of `slots` (index into `slots`): the one whose
+/// frame 0 [`attach`] stores as the primitive's POSITION.
+pub fn position_filler(slots: &[FrameSlots], i: usize) -> usize {
+    let same: Vec<usize> = (0..slots.len()).filter(|&j| slots[j].mesh == slots[i].mesh && slots[j].primitive == slots[i].primitive).collect();
+    let refs: Vec<&FrameSlots> = same.iter().map(|&j| &slots[j]).collect();
+    same.get(filling(&refs)).copied().unwrap_or(i)
+}
+
+/// The bounds of the target deltas of `frames` (decoded into `slots`) against `base`, the
+/// primitive's POSITION: what [`attach`] writes as the targets' min/max.
+pub fn target_bounds(frames: &Animation, slots: &FrameSlots, base: &[f32]) -> Vec<Bounds> {
+    (0..slots.frame_count).filter(|&k| slots.target_of(k).is_some()).map(|k| bounds(&deltas(frames.frame(k), base))).collect()
+}
+
 /// Puts the streams into the document and strips the data they replace.
 pub fn attach(doc: &mut Document, attachments: &[Attachment]) -> Result<(), GltfError> {
     attach_with(doc, attachments, false)
@@ -198,15 +225,36 @@ pub fn attach(doc: &mut Document, attachments: &[Attachment]) -> Result<(), Gltf
 /// bufferViews (and their min/max, which describe that data), the extension is listed in
 /// `extensionsUsed` only, and a loader without it reads the file as plain glTF.
 pub fn attach_with(doc: &mut Document, attachments: &[Attachment], fallback: bool) -> Result<(), GltfError> {
-    let strip = |doc: &mut Document, accessor: usize, values: Option<&[f32]>| {
+    let mut by_primitive: BTreeMap<(usize, usize), Vec<&Attachment>> = BTreeMap::new();
+    for a in attachments {
+        by_primitive.entry((a.slots.mesh, a.slots.primitive)).or_default().push(a);
+    }
+    let mut bounded = Vec::with_capacity(attachments.len());
+    for a in attachments {
+        let list = &by_primitive[&(a.slots.mesh, a.slots.primitive)];
+        let refs: Vec<&FrameSlots> = list.iter().map(|x| &x.slots).collect();
+        let base = list[filling(&refs)].decoded.frame(0);
+        let target_bounds = if fallback { Vec::new() } else { target_bounds(a.decoded, &a.slots, base) };
+        bounded.push(BoundedAttachment { slots: a.slots.clone(), stream: a.stream.clone(), frame0: a.decoded.frame(0).to_vec(), target_bounds });
+    }
+    attach_bounded(doc, &bounded, fallback)
+}
+
+/// [`attach_with`] from the streams' bounds (the `target_bounds` are not read with `fallback`).
+/// The document may be the per-frame one or one written without the frames' data
+/// ([`super::write_per_frame_with`]): both give the same file.
+pub fn attach_bounded(doc: &mut Document, attachments: &[BoundedAttachment], fallback: bool) -> Result<(), GltfError> {
+    let strip = |doc: &mut Document, accessor: usize, min_max: Option<Bounds>| {
         if !fallback {
-            if let Some(v) = values {
-                set_min_max(doc, accessor, v);
+            if let Some((lo, hi)) = min_max {
+                let a = accessor_mut(doc, accessor);
+                a.insert("min".into(), json!(lo));
+                a.insert("max".into(), json!(hi));
             }
             strip_data(doc, accessor);
         }
     };
-    let mut by_primitive: BTreeMap<(usize, usize), Vec<&Attachment>> = BTreeMap::new();
+    let mut by_primitive: BTreeMap<(usize, usize), Vec<&BoundedAttachment>> = BTreeMap::new();
     for a in attachments {
         by_primitive.entry((a.slots.mesh, a.slots.primitive)).or_default().push(a);
     }
@@ -217,20 +265,21 @@ pub fn attach_with(doc: &mut Document, attachments: &[Attachment], fallback: boo
         let targets: Vec<usize> =
             arr(&prim, "targets").iter().map(|t| index(t, "/POSITION")).collect::<Option<_>>().ok_or_else(|| doc.err(&path, "a target has no POSITION"))?;
         // One stream fills POSITION with its decoded frame 0: the base-frame one, else the first.
-        let filler = list.iter().position(|a| a.slots.base_frame).unwrap_or(0);
-        let base_positions: Vec<f32> = list[filler].decoded.frame(0).to_vec();
+        let filler = filling(&list.iter().map(|a| &a.slots).collect::<Vec<_>>());
+        let base_bounds = bounds(&list[filler].frame0);
         let mut streams = Vec::new();
         for (i, a) in list.iter().enumerate() {
             let s = &a.slots;
+            let mut next = a.target_bounds.iter();
             for k in 0..s.frame_count {
-                let frame = a.decoded.frame(k);
-                match s.target_of(k) {
-                    None => {}
-                    Some(t) => {
-                        let acc = *targets.get(t).ok_or_else(|| doc.err(&path, format!("target {t} out of range")))?;
-                        let delta = deltas(frame, &base_positions);
-                        strip(doc, acc, Some(&delta));
-                    }
+                if let Some(t) = s.target_of(k) {
+                    let acc = *targets.get(t).ok_or_else(|| doc.err(&path, format!("target {t} out of range")))?;
+                    let b = if fallback {
+                        None
+                    } else {
+                        Some(*next.next().ok_or_else(|| doc.err(&path, format!("no bounds given for target {t}")))?)
+                    };
+                    strip(doc, acc, b);
                 }
             }
             let output = doc.json["animations"][s.animation]["samplers"][s.sampler]["output"].as_u64().unwrap_or(u64::MAX) as usize;
@@ -248,7 +297,7 @@ pub fn attach_with(doc: &mut Document, attachments: &[Attachment], fallback: boo
                 "fillsPosition": i == filler,
             }));
         }
-        strip(doc, position, Some(&base_positions));
+        strip(doc, position, Some(base_bounds));
         let indices = if fallback { None } else { index(&prim, "/indices") };
         if let Some(ind) = indices {
             strip_data(doc, ind);

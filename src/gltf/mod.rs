@@ -24,11 +24,11 @@ pub mod extension;
 pub mod reorder;
 pub use accessor::{read_accessor_f32, read_accessor_u32, AccessorData};
 pub use read::{find_animations, read_animation, AnimationRef, Layout, ReadOptions};
-pub use write::{document_from_animation, per_frame_room, write_per_frame};
+pub use write::{document_from_animation, per_frame_room, per_frame_room_with, write_per_frame, write_per_frame_with};
 
 use base64::Engine as _;
 use serde_json::{json, Map, Value};
-use std::collections::{BTreeSet, HashMap};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::path::{Path, PathBuf};
 
 /// An error of the glTF layer: the file, the JSON path inside it and what is wrong.
@@ -440,10 +440,17 @@ impl Document {
         a.len() - 1
     }
 
-    /// Drops accessors and bufferViews that nothing references, renumbers the references
-    /// (meshes incl. targets, skins, animations, sparse, images, EXT_mesh_gpu_instancing,
-    /// and every `bufferView` key inside an `extensions` object, e.g. Draco or ours),
-    /// and repacks all bytes into buffer 0.
+    /// How many times each accessor is referenced (where [`Document::compact`] looks).
+    pub fn accessor_ref_counts(&mut self) -> BTreeMap<usize, usize> {
+        let mut counts = BTreeMap::new();
+        visit_accessor_refs(&mut self.json, &mut |v: &mut Value| {
+            if let Some(i) = v.as_u64() {
+                *counts.entry(i as usize).or_default() += 1;
+            }
+        });
+        counts
+    }
+
     /// A copy with room for `extra` more bytes in buffer 0, so that appending them does not
     /// reallocate (a reallocation holds the old and the doubled buffer at once).
     pub fn clone_with_room(&self, extra: usize) -> Document {
@@ -460,6 +467,10 @@ impl Document {
         Document { json: self.json.clone(), buffers, name: self.name.clone(), path: self.path.clone(), base_dir: self.base_dir.clone(), glb: self.glb }
     }
 
+    /// Drops accessors and bufferViews that nothing references, renumbers the references
+    /// (meshes incl. targets, skins, animations, sparse, images, EXT_mesh_gpu_instancing,
+    /// and every `bufferView` key inside an `extensions` object, e.g. Draco or ours),
+    /// and repacks all bytes into buffer 0.
     pub fn compact(&mut self) -> Result<(), GltfError> {
         // Accessor references, as mutable JSON slots.
         let n_acc = self.list("accessors").len();

@@ -132,6 +132,20 @@ fn add_float_accessor(doc: &mut Document, values: &[f32], ty: &str, comps: usize
     doc.add_accessor(a)
 }
 
+/// [`add_float_accessor`] (with min/max) without the data: the same object with `bufferView`
+/// removed the way [`super::extension::attach`] strips it, so that both give the same JSON
+/// (the key order is kept in the file, and removing a key moves the last one into its place).
+fn add_float_accessor_without_data(doc: &mut Document, values: &[f32], ty: &str, comps: usize) -> usize {
+    let mut a = json!({"bufferView": null, "componentType": 5126, "count": values.len() / comps, "type": ty});
+    let (lo, hi) = min_max(values, comps);
+    a["min"] = json!(lo);
+    a["max"] = json!(hi);
+    if let Some(o) = a.as_object_mut() {
+        o.remove("bufferView");
+    }
+    doc.add_accessor(a)
+}
+
 const ARRAY_BUFFER: u32 = 34962;
 
 /// A clip of the items: its animation index (or a name for a new one).
@@ -153,11 +167,26 @@ fn clip_key(r: &AnimationRef) -> ClipKey {
 /// At least the bytes [`write_per_frame`] appends to buffer 0 for `items` (base and targets of
 /// every primitive, times and weights, padding), for [`Document::clone_with_room`].
 pub fn per_frame_room(items: &[(AnimationRef, Animation)]) -> usize {
+    per_frame_room_with(items, true)
+}
+
+/// [`per_frame_room`] for [`write_per_frame_with`]`(.., with_frames)`.
+pub fn per_frame_room_with(items: &[(AnimationRef, Animation)], with_frames: bool) -> usize {
     let frames: usize = items.iter().map(|(_, a)| a.frame_count).sum();
-    items.iter().map(|(_, a)| (frames + 1) * (a.vertex_count * 12 + 3)).sum::<usize>() + (frames + 1) * (frames + 1) * 4 + 64 * (frames + 1) + 4096
+    let positions = if with_frames { items.iter().map(|(_, a)| (frames + 1) * (a.vertex_count * 12 + 3)).sum::<usize>() } else { 0 };
+    positions + (frames + 1) * (frames + 1) * 4 + 64 * (frames + 1) + 4096
 }
 
 pub fn write_per_frame(doc: &mut Document, items: &[(AnimationRef, Animation)]) -> Result<(), GltfError> {
+    write_per_frame_with(doc, items, true)
+}
+
+/// [`write_per_frame`]; without `with_frames` the base POSITION and the morph targets of the
+/// items' primitives get their accessors (count, type, min/max) but no data: the document then
+/// reads as the per-frame one once [`super::extension::attach`] has stripped that data (the
+/// times and weights are written in full: `extension::locate` reads them). For encoding without
+/// a fallback, where the frames' data would be written only to be dropped again.
+pub fn write_per_frame_with(doc: &mut Document, items: &[(AnimationRef, Animation)], with_frames: bool) -> Result<(), GltfError> {
     let n_nodes = doc.list("nodes").len();
     // Check the items against the document before changing anything.
     let mut by_mesh: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
@@ -271,7 +300,7 @@ pub fn write_per_frame(doc: &mut Document, items: &[(AnimationRef, Animation)]) 
         // Room for what is appended below (base and targets of each planned primitive, each view
         // padded to 4 bytes), so that the buffer is not reallocated at twice its size on the way.
         // The clips' times and weights follow (a little room to spare for their padding).
-        let appended: usize = plans.values().map(|p| (1 + t_count) * (p.base.len() * 4 + 3)).sum::<usize>()
+        let appended: usize = plans.values().map(|p| if with_frames { (1 + t_count) * (p.base.len() * 4 + 3) } else { 0 }).sum::<usize>()
             + frames_of_clip.iter().map(|a| a.frame_count * (1 + t_count) * 4 + 64).sum::<usize>()
             + 4096;
         if let Some(b) = doc.buffers.first_mut() {
@@ -284,13 +313,20 @@ pub fn write_per_frame(doc: &mut Document, items: &[(AnimationRef, Animation)]) 
             let ppath = format!("{mpath}.primitives[{p}]");
             let target_json: Vec<Value> = match plans.get(&p) {
                 Some(plan) => {
-                    let base_acc = add_float_accessor(doc, &plan.base, "VEC3", 3, Some(ARRAY_BUFFER), true);
+                    let add = |doc: &mut Document, values: &[f32]| {
+                        if with_frames {
+                            add_float_accessor(doc, values, "VEC3", 3, Some(ARRAY_BUFFER), true)
+                        } else {
+                            add_float_accessor_without_data(doc, values, "VEC3", 3)
+                        }
+                    };
+                    let base_acc = add(doc, &plan.base);
                     pj["attributes"]["POSITION"] = json!(base_acc);
                     targets
                         .iter()
                         .map(|&(c, k)| {
                             let d = deltas(&plan.base, items[plan.anims[c]].1.frame(k)).0;
-                            json!({"POSITION": add_float_accessor(doc, &d, "VEC3", 3, Some(ARRAY_BUFFER), true)})
+                            json!({"POSITION": add(doc, &d)})
                         })
                         .collect()
                 }
