@@ -210,7 +210,19 @@ pub fn search(anim: &Animation, options: &RateOptions) -> Result<RateOutcome, Ra
     }
     let prepared = prepare(anim)?;
     let context = StedContext::new(anim, &StedParams::default())?;
-    let mut s = Search { anim, options, prepared: &prepared, context: &context, analyses: Vec::new(), trials: Vec::new(), encoded: Vec::new(), solved: Vec::new(), slope: None };
+    let mut s = Search {
+        anim,
+        options,
+        prepared: &prepared,
+        context: &context,
+        analyses: Vec::new(),
+        analysed: Vec::new(),
+        keep: None,
+        trials: Vec::new(),
+        encoded: Vec::new(),
+        solved: Vec::new(),
+        slope: None,
+    };
     s.run()
 }
 
@@ -227,9 +239,17 @@ struct Search<'s, 'a> {
     options: &'s RateOptions,
     prepared: &'s Prepared<'a>,
     context: &'s StedContext<'a>,
+    /// The analyses held: the best shape's cluster count's and the one being tried (an
+    /// analysis holds the PCA of every cluster, about the frames' size: holding one per
+    /// cluster count tried raised the search's peak by that much each).
     analyses: Vec<Analysis<'s, 'a>>,
+    /// Every cluster count analysed so far (the budget counts each once, held or not).
+    analysed: Vec<usize>,
+    /// The cluster count of the best trial so far, whose analysis is kept.
+    keep: Option<usize>,
     trials: Vec<Trial>,
-    encoded: Vec<Encoded>,
+    /// Per trial, its stream while it can still be chosen (feasible trials only).
+    encoded: Vec<Option<Encoded>>,
     /// Shapes already solved for (a move back to one is not tried again).
     solved: Vec<Shape>,
     /// The last slope of ln(measure) against ln(error) measured.
@@ -250,6 +270,7 @@ impl<'s, 'a> Search<'s, 'a> {
             let (found, side) = self.solve(shape, error, "feature bits")?;
             if found.is_some() {
                 best = found;
+                self.keep = Some(shape.clusters);
                 break;
             }
             // Not reachable with these bits: finer bits for an error target, coarser for bpfv.
@@ -281,7 +302,7 @@ impl<'s, 'a> Search<'s, 'a> {
             // Every cluster pays for its own basis: where the bases already outweigh the
             // coefficients (few vertices against many frames), fewer clusters are tried first of
             // all moves, before the budget runs out.
-            let sections = &self.encoded[b].report.sections;
+            let sections = &self.encoded[b].as_ref().ok_or_else(|| CodecError::invalid_input("rate control: internal: the best trial's stream is gone"))?.report.sections;
             if sections.basis > sections.features {
                 let halve = moves.remove(3);
                 moves.insert(0, halve);
@@ -300,6 +321,7 @@ impl<'s, 'a> Search<'s, 'a> {
                             Some(i) if self.better(i, b, MIN_GAIN) => {
                                 b = i;
                                 shape = candidate;
+                                self.keep = Some(shape.clusters);
                                 improved = true;
                             }
                             _ => break,
@@ -316,7 +338,7 @@ impl<'s, 'a> Search<'s, 'a> {
         let frontier = self.frontier();
         let reason = self.reason(chosen);
         let params = self.trials[chosen].params.clone();
-        let encoded = self.encoded.swap_remove(chosen);
+        let encoded = self.encoded.swap_remove(chosen).ok_or_else(|| CodecError::invalid_input("rate control: internal: the chosen trial's stream is gone"))?;
         Ok(RateOutcome { encoded, params, trials: std::mem::take(&mut self.trials), chosen, frontier, reason })
     }
 
@@ -370,7 +392,7 @@ impl<'s, 'a> Search<'s, 'a> {
 
     /// The budget spent: trials, and the analyses beyond the first.
     fn spent(&self) -> usize {
-        self.trials.len() + ANALYSIS_COST * self.analyses.len().saturating_sub(1)
+        self.trials.len() + ANALYSIS_COST * self.analysed.len().saturating_sub(1)
     }
 
     fn analysis(&mut self, clusters: usize) -> usize {
@@ -379,8 +401,18 @@ impl<'s, 'a> Search<'s, 'a> {
         if let Some(i) = self.analyses.iter().position(|a| a.serves(&p)) {
             return i;
         }
+        // Only the best shape's analysis is held beside the new one (a move back to another
+        // cluster count analyses it again: the same analysis, since it depends on the
+        // animation and the parameters only).
+        if let Some(k) = self.keep {
+            let kept = Params { clusters: k, ..base.clone() };
+            self.analyses.retain(|a| a.serves(&kept));
+        }
         let prepared: &'s Prepared<'a> = self.prepared;
         self.analyses.push(prepared.analyse(&p));
+        if !self.analysed.contains(&clusters) {
+            self.analysed.push(clusters);
+        }
         self.analyses.len() - 1
     }
 
@@ -395,7 +427,8 @@ impl<'s, 'a> Search<'s, 'a> {
         let (bpfv, sted, kg) = (m.bpfv, m.sted, m.kg);
         let feasible = self.feasible(bpfv, sted, kg);
         self.trials.push(Trial { params, stage: stage.to_string(), bytes: encoded.bytes.len(), bpfv, sted, kg, feasible });
-        self.encoded.push(encoded);
+        // An infeasible trial is never chosen: its stream is not kept.
+        self.encoded.push(feasible.then_some(encoded));
         Ok(self.trials.len() - 1)
     }
 
