@@ -1,0 +1,133 @@
+//! Issue 7, round 2: encoding without holding the frames' data in the documents. The encoder
+//! writes the per-frame document without the target data, keeps per-target bounds instead of
+//! the default decoded frames, and drops the input's morph-target data once read; these tests
+//! check that the file stays the one the full path writes, and bound the command's peak.
+
+mod support;
+
+use coddyac::codec::{self, Params};
+use coddyac::deblock::DeblockParams;
+use coddyac::gltf::{extension, ReadOptions};
+use coddyac::pipeline;
+use serde_json::Value;
+
+fn params() -> Params {
+    Params { clusters: 8, ..Params::default() }
+}
+
+/// The file as the full path writes it: the per-frame document with every frame's data, each
+/// stream decoded again and deblocked the decoder's default way for the accessors' bounds
+/// (what `extension::attach` is given by other callers), then attached.
+fn encoded_the_full_way(loaded: &pipeline::Loaded, params: &Params) -> Vec<u8> {
+    let mut doc = pipeline::to_per_frame(loaded).unwrap();
+    let slots = extension::locate(&doc, &loaded.items).unwrap();
+    let mut streams = Vec::new();
+    let mut frames = Vec::new();
+    for (_, a) in &loaded.items {
+        let e = codec::encode(a, params).unwrap();
+        let mut d = codec::decode(&e).unwrap();
+        pipeline::deblock_decoded(&mut d, None, &DeblockParams::default(), "test").unwrap();
+        streams.push(e);
+        frames.push(d.animation);
+    }
+    let attachments: Vec<extension::Attachment> = slots
+        .into_iter()
+        .zip(streams)
+        .zip(&frames)
+        .map(|((slots, stream), decoded)| extension::Attachment { slots, stream, decoded })
+        .collect();
+    extension::attach(&mut doc, &attachments).unwrap();
+    doc.to_glb().unwrap()
+}
+
+#[test]
+fn encoding_without_the_frames_data_writes_the_same_file() {
+    // One clip (horse-gallop) and several clips of one primitive (Fox: the stream that fills
+    // POSITION is not the first item, so its bounds come in the second pass).
+    for rel in ["horse-gallop/horse-gallop.glb", "Fox/Fox.glb"] {
+        let Some(path) = support::shared_file(rel) else { return };
+        let loaded = pipeline::load(&path, &ReadOptions::default()).unwrap();
+        let full = encoded_the_full_way(&loaded, &params());
+        let (doc, _) = pipeline::encode(&loaded, &params(), rel).unwrap();
+        let lean = doc.to_glb().unwrap();
+        assert_eq!(full.len(), lean.len(), "{rel}: file size");
+        assert!(full == lean, "{rel}: the files differ");
+        // And the accessors it replaced carry bounds, not data.
+        let stripped = doc.list("accessors").iter().filter(|a| a.get("bufferView").is_none() && a.get("min").is_some()).count();
+        assert!(stripped >= loaded.items[0].1.frame_count, "{rel}: only {stripped} accessors without data");
+    }
+}
+
+#[test]
+fn dropping_the_inputs_target_data_keeps_the_file() {
+    let Some(path) = support::shared_file("horse-gallop/horse-gallop.glb") else { return };
+    let opts = ReadOptions::default();
+    let kept = pipeline::load(&path, &opts).unwrap();
+    let mut dropped = pipeline::load(&path, &opts).unwrap();
+    dropped.drop_replaced_data().unwrap();
+    let before: usize = kept.doc.buffers.iter().map(Vec::len).sum();
+    let after: usize = dropped.doc.buffers.iter().map(Vec::len).sum();
+    // 47 targets of 8,431 vertices were nearly all of the buffer.
+    assert!(after * 10 < before, "input buffer {before} -> {after} bytes");
+    let frames = dropped.items[0].1.positions.len() * 4;
+    assert!(after < frames / 20, "input buffer still {after} bytes against {frames} of frames");
+    for fallback in [false, true] {
+        let a = pipeline::encode_with(&kept, &params(), "kept", fallback).unwrap().0.to_glb().unwrap();
+        let b = pipeline::encode_with(&dropped, &params(), "dropped", fallback).unwrap().0.to_glb().unwrap();
+        assert!(a == b, "fallback {fallback}: the files differ");
+    }
+    // The fallback still holds every frame (from the items, not from the dropped data).
+    let (doc, _) = pipeline::encode_with(&dropped, &params(), "dropped", true).unwrap();
+    let with_data = doc.list("accessors").iter().filter(|a| a.get("bufferView").is_some() && a.get("type") == Some(&Value::from("VEC3"))).count();
+    assert!(with_data >= dropped.items[0].1.frame_count, "{with_data} VEC3 accessors with data");
+}
+
+#[test]
+fn target_data_used_elsewhere_is_kept() {
+    let Some(path) = support::shared_file("horse-gallop/horse-gallop.glb") else { return };
+    let mut loaded = pipeline::load(&path, &ReadOptions::default()).unwrap();
+    // Make target 3's accessor the POSITION of a second mesh too: its data must stay.
+    let t3 = loaded.doc.json["meshes"][0]["primitives"][0]["targets"][3]["POSITION"].as_u64().unwrap();
+    let meshes = loaded.doc.json["meshes"].as_array_mut().unwrap();
+    meshes.push(serde_json::json!({"primitives": [{"attributes": {"POSITION": t3}}]}));
+    loaded.drop_replaced_data().unwrap();
+    let prim = &loaded.doc.json["meshes"][1]["primitives"][0];
+    let acc = prim["attributes"]["POSITION"].as_u64().unwrap() as usize;
+    assert!(loaded.doc.list("accessors")[acc].get("bufferView").is_some(), "a shared accessor lost its data");
+    let other = loaded.doc.json["meshes"][0]["primitives"][0]["targets"][4]["POSITION"].as_u64().unwrap() as usize;
+    assert!(loaded.doc.list("accessors")[other].get("bufferView").is_none(), "an unshared target kept its data");
+}
+
+/// Max RSS of the whole `coddyac encode` on samba (medium) over its float32 frames: 6.4×
+/// before this round, 4.5× after (2 cores, this machine; the encoder's own clustering and PCA
+/// are most of what is left). The bound sits between, with room for a loaded machine.
+#[test]
+fn encode_command_peak_stays_below_five_and_a_half_times_the_frames() {
+    let Some(path) = support::shared_file("samba/samba.glb") else { return };
+    let time = std::path::Path::new("/usr/bin/time");
+    if !time.exists() {
+        eprintln!("skipped: no /usr/bin/time to read the peak with");
+        return;
+    }
+    let dir = support::tempdir();
+    let out = dir.path().join("samba.glb");
+    let report = dir.path().join("peak.txt");
+    let status = std::process::Command::new(time)
+        .args(["-f", "%M", "-o"])
+        .arg(&report)
+        .arg(env!("CARGO_BIN_EXE_coddyac"))
+        .arg("encode")
+        .arg(&path)
+        .arg("-o")
+        .arg(&out)
+        .arg("--json")
+        .output()
+        .unwrap();
+    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+    let v: Value = serde_json::from_slice(&status.stdout).unwrap();
+    let item = &v["files"][0]["items"][0];
+    let frames_bytes = item["vertices"].as_f64().unwrap() * item["frames"].as_f64().unwrap() * 12.0;
+    let kib: f64 = std::fs::read_to_string(&report).unwrap().lines().last().unwrap().trim().parse().unwrap();
+    let ratio = kib * 1024.0 / frames_bytes;
+    assert!(ratio < 5.5, "encode peak {:.1} MiB = {ratio:.2}× the float32 frames", kib / 1024.0);
+}
