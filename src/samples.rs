@@ -85,9 +85,6 @@ fn animation(
     }
 }
 
-/// Triangles of a closed tube: `rings` rings of `around` vertices (vertex `j * around + k`),
-/// then a bottom and a top cap centre. Ring points run counter-clockwise in (x, z) seen
-/// the way (cos θ, sin θ) turns, with rings going up the axis, so normals point outward.
 /// Two triangles per cell of an `nx` × `ny` grid of vertices numbered row by row.
 pub(crate) fn grid_triangles(nx: usize, ny: usize) -> Vec<[u32; 3]> {
     let mut triangles = Vec::with_capacity(2 * (nx - 1) * (ny - 1));
@@ -102,6 +99,9 @@ pub(crate) fn grid_triangles(nx: usize, ny: usize) -> Vec<[u32; 3]> {
     triangles
 }
 
+/// Triangles of a closed tube: `rings` rings of `around` vertices (vertex `j * around + k`),
+/// then a bottom and a top cap centre. Ring points run counter-clockwise in (x, z) seen
+/// the way (cos θ, sin θ) turns, with rings going up the axis, so normals point outward.
 fn tube_triangles(around: usize, rings: usize) -> Vec<[u32; 3]> {
     let idx = |j: usize, k: usize| (j * around + k % around) as u32;
     let bottom = (rings * around) as u32;

@@ -406,15 +406,7 @@ mod tests {
                 }
             }
         }
-        let mut triangles = Vec::new();
-        for j in 0..ny - 1 {
-            for i in 0..nx - 1 {
-                let a = (j * nx + i) as u32;
-                let (b, c, d) = (a + 1, a + nx as u32, a + nx as u32 + 1);
-                triangles.push([a, b, d]);
-                triangles.push([a, d, c]);
-            }
-        }
+        let triangles = crate::samples::grid_triangles(nx, ny);
         Animation {
             vertex_count: nx * ny,
             frame_count: frames,
