@@ -122,20 +122,7 @@ fn accessor_mut<'a>(doc: &'a mut Document, i: usize) -> &'a mut Map<String, Valu
 /// some f32 delta does (plain `x - b` can round off by an ulp, so the saved file would not hold
 /// the frames the encoder measured); elsewhere the nearest delta.
 fn deltas(frame: &[f32], base: &[f32]) -> Vec<f32> {
-    frame
-        .iter()
-        .zip(base)
-        .map(|(&x, &b)| {
-            // Inline fast path (one per coordinate and frame of every decode): a non-zero
-            // difference that adds back exactly is what `exact_delta` would return.
-            let d = x - b;
-            if d != 0.0 && d.is_finite() && (b + d).to_bits() == x.to_bits() {
-                d
-            } else {
-                super::write::exact_delta(b, x).unwrap_or(d)
-            }
-        })
-        .collect()
+    frame.iter().zip(base).map(|(&x, &b)| super::write::exact_delta(b, x).unwrap_or(x - b)).collect()
 }
 
 /// The frames a decoded file holds for `frames` decoded into `slots`, when the primitive's

@@ -44,11 +44,24 @@ fn f32_step(x: f32, up: bool) -> f32 {
 /// A delta `d` with `base + d == t` bitwise in f32, if one exists. The set of such `d`
 /// is an interval around `t - base`; its nearest f32 `fl(t - base)` lies in it when the
 /// interval holds any float, so checking it and a few neighbours (ties) is enough.
+///
+/// Called once per coordinate and frame of every decode and every per-frame write: the common
+/// case (a non-zero difference that adds back exactly) is inlined at the call, the search for
+/// the rest is not.
+#[inline]
 pub(crate) fn exact_delta(base: f32, t: f32) -> Option<f32> {
+    let d0 = t - base;
+    if d0 != 0.0 && d0.is_finite() && (base + d0).to_bits() == t.to_bits() {
+        return Some(d0);
+    }
+    exact_delta_search(base, t, d0)
+}
+
+#[inline(never)]
+fn exact_delta_search(base: f32, t: f32, d0: f32) -> Option<f32> {
     if t.to_bits() == base.to_bits() {
         return Some(if base.to_bits() == (-0.0f32).to_bits() { -0.0 } else { 0.0 });
     }
-    let d0 = t - base;
     if !d0.is_finite() {
         return None;
     }
