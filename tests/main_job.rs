@@ -254,58 +254,22 @@ fn grid(nx: usize, ny: usize, phase: f32, offset: f32) -> (Vec<f32>, Vec<u16>) {
     (pos, idx)
 }
 
-/// A 2×2 RGB PNG (the validator reads image headers, so it must be a real one); to us it is
-/// opaque bytes in a bufferView.
-fn png_bytes() -> Vec<u8> {
-    vec![
-        0x89, 0x50, 0x4e, 0x47, 0x0d, 0x0a, 0x1a, 0x0a, 0x00, 0x00, 0x00, 0x0d, 0x49, 0x48, 0x44, 0x52, 0x00, 0x00, 0x00, 0x02, 0x00, 0x00, 0x00, 0x02, 0x08, 0x02, 0x00, 0x00, 0x00, 0xfd, 0xd4, 0x9a, 0x73, 0x00, 0x00, 0x00, 0x16, 0x49, 0x44, 0x41, 0x54, 0x78, 0x9c, 0x63, 0x60, 0x60, 0x68, 0xb0, 0x61, 0x68, 0x60, 0x60, 0xb0, 0x69, 0xb0, 0xb1, 0x69, 0x00, 0x00, 0x10, 0xbe, 0x02, 0xf1, 0x29, 0x96, 0xf1, 0xda, 0x00, 0x00, 0x00, 0x00, 0x49, 0x45, 0x4e, 0x44, 0xae, 0x42, 0x60, 0x82,
-    ]
-}
-
-struct Builder {
-    bin: Vec<u8>,
-    views: Vec<Value>,
-    accessors: Vec<Value>,
-}
+/// The shared builder, with this file's two shapes of data: indices, and a primitive
+/// animated by per-frame targets. Vertex data (VEC2/VEC3) is an ARRAY_BUFFER; animation
+/// data has no target.
+struct Builder(support::GlbBuilder);
 
 impl Builder {
     fn view(&mut self, bytes: &[u8], target: Option<u32>) -> usize {
-        while self.bin.len() % 4 != 0 {
-            self.bin.push(0);
-        }
-        let mut v = json!({"buffer": 0, "byteOffset": self.bin.len(), "byteLength": bytes.len()});
-        if let Some(t) = target {
-            v["target"] = json!(t);
-        }
-        self.bin.extend_from_slice(bytes);
-        self.views.push(v);
-        self.views.len() - 1
+        self.0.view(bytes, target, None)
     }
     fn floats(&mut self, values: &[f32], ty: &str, comps: usize, min_max: bool) -> usize {
-        // Vertex data (VEC2/VEC3) is an ARRAY_BUFFER; animation data has no target.
-        let bytes: Vec<u8> = values.iter().flat_map(|x| x.to_le_bytes()).collect();
-        let view = self.view(&bytes, if comps > 1 { Some(34962) } else { None });
-        let mut a = json!({"bufferView": view, "componentType": 5126, "count": values.len() / comps, "type": ty});
-        if min_max {
-            let mut lo = vec![f32::INFINITY; comps];
-            let mut hi = vec![f32::NEG_INFINITY; comps];
-            for e in values.chunks_exact(comps) {
-                for c in 0..comps {
-                    lo[c] = lo[c].min(e[c]);
-                    hi[c] = hi[c].max(e[c]);
-                }
-            }
-            a["min"] = json!(lo);
-            a["max"] = json!(hi);
-        }
-        self.accessors.push(a);
-        self.accessors.len() - 1
+        self.0.floats(values, ty, comps, if comps > 1 { Some(34962) } else { None }, min_max)
     }
     fn indices(&mut self, idx: &[u16]) -> usize {
         let bytes: Vec<u8> = idx.iter().flat_map(|x| x.to_le_bytes()).collect();
         let view = self.view(&bytes, Some(34963));
-        self.accessors.push(json!({"bufferView": view, "componentType": 5123, "count": idx.len(), "type": "SCALAR"}));
-        self.accessors.len() - 1
+        self.0.accessor(json!({"bufferView": view, "componentType": 5123, "count": idx.len(), "type": "SCALAR"}))
     }
     /// A primitive animated by per-frame targets: base = frame 0, target k = frame k+1 − base.
     fn animated(&mut self, pos: &[f32], v: usize) -> (usize, Vec<usize>) {
@@ -324,7 +288,7 @@ impl Builder {
 /// One mesh with two animated primitives of different sizes (the first textured), one static
 /// mesh, a camera, extras and an unknown optional extension.
 fn synthetic_document() -> Document {
-    let mut b = Builder { bin: Vec::new(), views: Vec::new(), accessors: Vec::new() };
+    let mut b = Builder(support::GlbBuilder::default());
     let (pos0, idx0) = grid(7, 6, 0.0, 0.0);
     let (pos1, idx1) = grid(4, 5, 1.3, 1.5);
     let (pos2, idx2) = grid(3, 3, 0.0, -2.0);
@@ -340,9 +304,8 @@ fn synthetic_document() -> Document {
     // A sparse accessor (no bufferView of its own): two of the static mesh's 9 UVs set.
     let sparse_idx = b.view(&[2u32, 7].iter().flat_map(|i| i.to_le_bytes()).collect::<Vec<u8>>(), None);
     let sparse_val = b.view(&[0.25f32, 0.5, 0.75, 1.0].iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>(), None);
-    b.accessors.push(json!({"componentType": 5126, "count": v2, "type": "VEC2",
+    let uv2 = b.0.accessor(json!({"componentType": 5126, "count": v2, "type": "VEC2",
         "sparse": {"count": 2, "indices": {"bufferView": sparse_idx, "componentType": 5125}, "values": {"bufferView": sparse_val}}}));
-    let uv2 = b.accessors.len() - 1;
     let times: Vec<f32> = (0..FRAMES).map(|f| f as f32 / 30.0).collect();
     let time_acc = b.floats(&times, "SCALAR", 1, true);
     let mut weights = vec![0f32; FRAMES * (FRAMES - 1)];
@@ -350,7 +313,7 @@ fn synthetic_document() -> Document {
         weights[f * (FRAMES - 1) + f - 1] = 1.0;
     }
     let w_acc = b.floats(&weights, "SCALAR", 1, false);
-    let png = png_bytes();
+    let png = support::png_2x2();
     let img_view = b.view(&png, None);
     let targets = |t: &[usize]| t.iter().map(|&a| json!({"POSITION": a})).collect::<Vec<_>>();
     let json = json!({
@@ -385,11 +348,11 @@ fn synthetic_document() -> Document {
         "images": [{"name": "tex", "mimeType": "image/png", "bufferView": img_view}],
         "animations": [{"name": "wave", "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}}],
                         "samplers": [{"input": time_acc, "output": w_acc, "interpolation": "STEP"}]}],
-        "accessors": b.accessors,
-        "bufferViews": b.views,
-        "buffers": [{"byteLength": b.bin.len()}],
+        "accessors": b.0.accessors,
+        "bufferViews": b.0.views,
+        "buffers": [{"byteLength": b.0.bin.len()}],
     });
-    Document { json, buffers: vec![b.bin], name: "synthetic.glb".into(), path: None, base_dir: None, glb: true }
+    Document { json, buffers: vec![b.0.bin], name: "synthetic.glb".into(), path: None, base_dir: None, glb: true }
 }
 
 fn small_params() -> Params {
@@ -469,7 +432,7 @@ fn synthetic_document_keeps_everything() {
         let mut img = b["images"][0].clone();
         img["bufferView"] = a["images"][0]["bufferView"].clone();
         assert_eq!(a["images"][0], img, "{stage}: image changed apart from its bufferView");
-        assert_eq!(image_bytes(&doc), png_bytes(), "{stage}: image bytes");
+        assert_eq!(image_bytes(&doc), support::png_2x2(), "{stage}: image bytes");
         let (ma, mb) = (&a["meshes"][0], &b["meshes"][0]);
         assert_eq!((&ma["name"], &ma["extras"]), (&mb["name"], &mb["extras"]), "{stage}: mesh name/extras");
         for p in 0..2 {

@@ -155,53 +155,6 @@ fn slot(g: usize) -> usize {
     (g * 11 + 5) % V
 }
 
-fn png_bytes() -> Vec<u8> {
-    vec![
-        0x89, 0x50, 0x4e, 0x47, 0x0d, 0x0a, 0x1a, 0x0a, 0x00, 0x00, 0x00, 0x0d, 0x49, 0x48, 0x44, 0x52, 0x00, 0x00, 0x00, 0x02, 0x00, 0x00, 0x00, 0x02, 0x08, 0x02, 0x00, 0x00, 0x00, 0xfd, 0xd4, 0x9a, 0x73, 0x00, 0x00, 0x00, 0x16, 0x49, 0x44, 0x41, 0x54, 0x78, 0x9c, 0x63, 0x60, 0x60, 0x68, 0xb0, 0x61, 0x68, 0x60, 0x60, 0xb0, 0x69, 0xb0, 0xb1, 0x69, 0x00, 0x00, 0x10, 0xbe, 0x02, 0xf1, 0x29, 0x96, 0xf1, 0xda, 0x00, 0x00, 0x00, 0x00, 0x49, 0x45, 0x4e, 0x44, 0xae, 0x42, 0x60, 0x82,
-    ]
-}
-
-struct Bin {
-    bin: Vec<u8>,
-    views: Vec<Value>,
-    accessors: Vec<Value>,
-}
-
-impl Bin {
-    fn view(&mut self, bytes: &[u8], target: Option<u32>, stride: Option<usize>) -> usize {
-        while self.bin.len() % 4 != 0 {
-            self.bin.push(0);
-        }
-        let mut v = json!({"buffer": 0, "byteOffset": self.bin.len(), "byteLength": bytes.len()});
-        if let Some(t) = target {
-            v["target"] = json!(t);
-        }
-        if let Some(s) = stride {
-            v["byteStride"] = json!(s);
-        }
-        self.bin.extend_from_slice(bytes);
-        self.views.push(v);
-        self.views.len() - 1
-    }
-    fn accessor(&mut self, a: Value) -> usize {
-        self.accessors.push(a);
-        self.accessors.len() - 1
-    }
-    fn floats(&mut self, values: &[f32], ty: &str, comps: usize, target: Option<u32>) -> usize {
-        let bytes: Vec<u8> = values.iter().flat_map(|x| x.to_le_bytes()).collect();
-        let view = self.view(&bytes, target, None);
-        let mut lo = vec![f32::INFINITY; comps];
-        let mut hi = vec![f32::NEG_INFINITY; comps];
-        for e in values.chunks_exact(comps) {
-            for c in 0..comps {
-                lo[c] = lo[c].min(e[c]);
-                hi[c] = hi[c].max(e[c]);
-            }
-        }
-        self.accessor(json!({"bufferView": view, "componentType": 5126, "count": values.len() / comps, "type": ty, "min": lo, "max": hi}))
-    }
-}
-
 /// Per slot (stored vertex): frames of positions, and its normal, uv, colour and custom value.
 struct Grid {
     pos: Vec<f32>,
@@ -246,11 +199,11 @@ fn grid() -> Grid {
 /// static mesh with its own accessors, or sharing the UVs when `share_uvs`.
 fn synthetic(share_uvs: bool) -> Document {
     let g = grid();
-    let mut b = Bin { bin: Vec::new(), views: Vec::new(), accessors: Vec::new() };
+    let mut b = support::GlbBuilder::default();
     let base = &g.pos[..V * 3];
-    let p = b.floats(base, "VEC3", 3, Some(34962));
-    let n = b.floats(&g.normal, "VEC3", 3, Some(34962));
-    let uv = b.floats(&g.uv, "VEC2", 2, Some(34962));
+    let p = b.floats(base, "VEC3", 3, Some(34962), true);
+    let n = b.floats(&g.normal, "VEC3", 3, Some(34962), true);
+    let uv = b.floats(&g.uv, "VEC2", 2, Some(34962), true);
     let padded: Vec<u8> = g.color.chunks(3).flat_map(|c| [c[0], c[1], c[2], 0]).collect();
     let cv = b.view(&padded, Some(34962), Some(4));
     let color = b.accessor(json!({"bufferView": cv, "componentType": 5121, "normalized": true, "count": V, "type": "VEC3"}));
@@ -264,23 +217,23 @@ fn synthetic(share_uvs: bool) -> Document {
         .map(|f| {
             let d: Vec<f32> = g.pos[f * V * 3..(f + 1) * V * 3].iter().zip(base).map(|(x, b)| x - b).collect();
             let dn: Vec<f32> = g.normal.iter().map(|x| x * 0.01 * f as f32).collect();
-            json!({"POSITION": b.floats(&d, "VEC3", 3, Some(34962)), "NORMAL": b.floats(&dn, "VEC3", 3, Some(34962))})
+            json!({"POSITION": b.floats(&d, "VEC3", 3, Some(34962), true), "NORMAL": b.floats(&dn, "VEC3", 3, Some(34962), true)})
         })
         .collect();
-    let still_pos = b.floats(&[0.0, 0.0, 5.0, 1.0, 0.0, 5.0, 0.0, 1.0, 5.0], "VEC3", 3, Some(34962));
-    let still_uv = b.floats(&[0.0, 0.0, 1.0, 0.0, 0.0, 1.0], "VEC2", 2, Some(34962));
+    let still_pos = b.floats(&[0.0, 0.0, 5.0, 1.0, 0.0, 5.0, 0.0, 1.0, 5.0], "VEC3", 3, Some(34962), true);
+    let still_uv = b.floats(&[0.0, 0.0, 1.0, 0.0, 0.0, 1.0], "VEC2", 2, Some(34962), true);
     let times: Vec<f32> = (0..FRAMES).map(|f| f as f32 / 24.0).collect();
-    let time_acc = b.floats(&times, "SCALAR", 1, None);
+    let time_acc = b.floats(&times, "SCALAR", 1, None, true);
     let mut w = vec![0f32; FRAMES * (FRAMES - 1)];
     for f in 1..FRAMES {
         w[f * (FRAMES - 1) + f - 1] = 1.0;
     }
-    let w_acc = b.floats(&w, "SCALAR", 1, None);
-    let img = b.view(&png_bytes(), None, None);
+    let w_acc = b.floats(&w, "SCALAR", 1, None, true);
+    let img = b.view(&support::png_2x2(), None, None);
     let still_prim = if share_uvs {
         // Shares the animated primitive's UV accessor: a soup of V vertices of its own.
         let soup: Vec<f32> = base.chunks(3).flat_map(|q| [q[0], q[1], q[2] + 5.0]).collect();
-        json!({"attributes": {"POSITION": b.floats(&soup, "VEC3", 3, Some(34962)), "TEXCOORD_0": uv}, "material": 0})
+        json!({"attributes": {"POSITION": b.floats(&soup, "VEC3", 3, Some(34962), true), "TEXCOORD_0": uv}, "material": 0})
     } else {
         json!({"attributes": {"POSITION": still_pos, "TEXCOORD_0": still_uv}, "material": 0})
     };
@@ -393,8 +346,8 @@ fn synthetic_attributes_stay_with_their_vertices() {
         assert_eq!(tr[new][3..], t_src[old as usize][3..], "decoded vertex {new}: attributes of the input vertex {old}");
     }
     let image = |d: &Document| d.buffer_view_bytes(d.json["images"][0]["bufferView"].as_u64().unwrap() as usize).unwrap().to_vec();
-    assert_eq!(image(&dr), png_bytes(), "the texture stays");
-    assert_eq!(image(&src), png_bytes());
+    assert_eq!(image(&dr), support::png_2x2(), "the texture stays");
+    assert_eq!(image(&src), support::png_2x2());
     assert_eq!(dr.json["meshes"][0]["primitives"][0]["material"], json!(0));
     let tiny = support::tinygltf_frames(&reo_d);
     let t = tiny.iter().find(|t| t.mesh == 0 && t.primitive == 0).expect("tinygltf record");

@@ -419,3 +419,63 @@ pub fn parse_checker_output(mut data: &[u8]) -> Result<Vec<TinyPrimitive>, Strin
         });
     }
 }
+
+/// A 2×2 RGB PNG (the validator reads image headers, so it must be a real one); to us it is
+/// opaque bytes in a bufferView.
+pub fn png_2x2() -> Vec<u8> {
+    vec![
+        0x89, 0x50, 0x4e, 0x47, 0x0d, 0x0a, 0x1a, 0x0a, 0x00, 0x00, 0x00, 0x0d, 0x49, 0x48, 0x44, 0x52, 0x00, 0x00, 0x00, 0x02, 0x00, 0x00, 0x00, 0x02, 0x08, 0x02, 0x00, 0x00, 0x00, 0xfd, 0xd4, 0x9a, 0x73, 0x00, 0x00, 0x00, 0x16, 0x49, 0x44, 0x41, 0x54, 0x78, 0x9c, 0x63, 0x60, 0x60, 0x68, 0xb0, 0x61, 0x68, 0x60, 0x60, 0xb0, 0x69, 0xb0, 0xb1, 0x69, 0x00, 0x00, 0x10, 0xbe, 0x02, 0xf1, 0x29, 0x96, 0xf1, 0xda, 0x00, 0x00, 0x00, 0x00, 0x49, 0x45, 0x4e, 0x44, 0xae, 0x42, 0x60, 0x82,
+    ]
+}
+
+/// Builds the one binary buffer of a hand-written test document: bufferViews (4-byte
+/// aligned, as accessors need) and accessors.
+#[derive(Default)]
+pub struct GlbBuilder {
+    pub bin: Vec<u8>,
+    pub views: Vec<serde_json::Value>,
+    pub accessors: Vec<serde_json::Value>,
+}
+
+impl GlbBuilder {
+    pub fn view(&mut self, bytes: &[u8], target: Option<u32>, stride: Option<usize>) -> usize {
+        while self.bin.len() % 4 != 0 {
+            self.bin.push(0);
+        }
+        let mut v = serde_json::json!({"buffer": 0, "byteOffset": self.bin.len(), "byteLength": bytes.len()});
+        if let Some(t) = target {
+            v["target"] = serde_json::json!(t);
+        }
+        if let Some(s) = stride {
+            v["byteStride"] = serde_json::json!(s);
+        }
+        self.bin.extend_from_slice(bytes);
+        self.views.push(v);
+        self.views.len() - 1
+    }
+
+    pub fn accessor(&mut self, a: serde_json::Value) -> usize {
+        self.accessors.push(a);
+        self.accessors.len() - 1
+    }
+
+    /// A FLOAT accessor of `comps` components in its own view; with `min_max`, its bounds.
+    pub fn floats(&mut self, values: &[f32], ty: &str, comps: usize, target: Option<u32>, min_max: bool) -> usize {
+        let bytes: Vec<u8> = values.iter().flat_map(|x| x.to_le_bytes()).collect();
+        let view = self.view(&bytes, target, None);
+        let mut a = serde_json::json!({"bufferView": view, "componentType": 5126, "count": values.len() / comps, "type": ty});
+        if min_max {
+            let mut lo = vec![f32::INFINITY; comps];
+            let mut hi = vec![f32::NEG_INFINITY; comps];
+            for e in values.chunks_exact(comps) {
+                for c in 0..comps {
+                    lo[c] = lo[c].min(e[c]);
+                    hi[c] = hi[c].max(e[c]);
+                }
+            }
+            a["min"] = serde_json::json!(lo);
+            a["max"] = serde_json::json!(hi);
+        }
+        self.accessor(a)
+    }
+}
