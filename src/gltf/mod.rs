@@ -125,6 +125,49 @@ fn percent_decode(uri: &str) -> String {
     String::from_utf8_lossy(&out).into_owned()
 }
 
+/// The JSON of a `.gltf` or `.glb` and, for a GLB, the byte range of its binary chunk.
+fn parse_container(bytes: &[u8], name: &str) -> Result<(Value, Option<std::ops::Range<usize>>, bool), GltfError> {
+    let err = |path: &str, msg: String| GltfError::new(name, path, msg);
+    let (json_bytes, bin, glb) = if bytes.len() >= 4 && &bytes[..4] == GLB_MAGIC {
+        let version = le_u32(bytes, 4).ok_or_else(|| err("", "truncated GLB header (12 bytes needed)".into()))?;
+        let length = le_u32(bytes, 8).ok_or_else(|| err("", "truncated GLB header (12 bytes needed)".into()))? as usize;
+        if version != 2 {
+            return Err(err("", format!("GLB version 2 required, found {version}")));
+        }
+        if length > bytes.len() {
+            return Err(err("", format!("truncated GLB: header says {length} bytes, file has {}", bytes.len())));
+        }
+        let mut at = 12;
+        let mut json_chunk = None;
+        let mut bin_chunk = None;
+        while at < length {
+            let (Some(clen), Some(ctype)) = (le_u32(bytes, at), le_u32(bytes, at + 4)) else {
+                return Err(err("", format!("truncated GLB chunk header at byte {at}")));
+            };
+            let start = at + 8;
+            let end = start.checked_add(clen as usize).filter(|&e| e <= length).ok_or_else(|| {
+                err("", format!("GLB chunk at byte {at} ({clen} bytes) runs past the end of the file ({length} bytes)"))
+            })?;
+            match ctype {
+                CHUNK_JSON if json_chunk.is_none() && at == 12 => json_chunk = Some(&bytes[start..end]),
+                CHUNK_BIN if bin_chunk.is_none() && json_chunk.is_some() => bin_chunk = Some(start..end),
+                CHUNK_JSON | CHUNK_BIN => return Err(err("", format!("unexpected GLB chunk at byte {at}"))),
+                _ => {} // unknown chunks are skipped, as the spec asks
+            }
+            at = end;
+        }
+        let json_chunk = json_chunk.ok_or_else(|| err("", "GLB has no JSON chunk".into()))?;
+        (json_chunk, bin_chunk, true)
+    } else {
+        (bytes, None, false)
+    };
+    let json: Value = serde_json::from_slice(json_bytes).map_err(|e| err("", format!("invalid JSON: {e}")))?;
+    if !json.is_object() {
+        return Err(err("", "the document is not a JSON object".into()));
+    }
+    Ok((json, bin, glb))
+}
+
 fn decode_data_uri(uri: &str) -> Option<Vec<u8>> {
     let comma = uri.find(',')?;
     let (head, data) = (&uri[..comma], &uri[comma + 1..]);
@@ -140,51 +183,32 @@ impl Document {
         let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| path.display().to_string());
         let bytes = std::fs::read(path).map_err(|e| GltfError::new(&path.display().to_string(), "", format!("cannot read: {e}")))?;
         let base = path.parent().map(|p| if p.as_os_str().is_empty() { PathBuf::from(".") } else { p.to_path_buf() });
-        let mut doc = Document::from_slice(&bytes, base.as_deref(), &name)?;
+        let mut doc = Document::from_vec(bytes, base.as_deref(), &name)?;
         doc.path = Some(path.to_path_buf());
         Ok(doc)
     }
 
     /// Parses a document from bytes; external buffers are resolved against `base_dir`.
     pub fn from_slice(bytes: &[u8], base_dir: Option<&Path>, name: &str) -> Result<Document, GltfError> {
+        let (json, bin, glb) = parse_container(bytes, name)?;
+        Document::with_buffers(json, bin.map(|r| bytes[r].to_vec()), glb, base_dir, name)
+    }
+
+    /// [`Document::from_slice`] that keeps the GLB's binary chunk in the file's own allocation
+    /// (moved to its front), rather than a copy beside it: the chunk is the size of the frames.
+    pub fn from_vec(mut bytes: Vec<u8>, base_dir: Option<&Path>, name: &str) -> Result<Document, GltfError> {
+        let (json, bin, glb) = parse_container(&bytes, name)?;
+        let bin = bin.map(|r| {
+            bytes.truncate(r.end);
+            bytes.drain(..r.start);
+            bytes
+        });
+        Document::with_buffers(json, bin, glb, base_dir, name)
+    }
+
+    fn with_buffers(json: Value, bin: Option<Vec<u8>>, glb: bool, base_dir: Option<&Path>, name: &str) -> Result<Document, GltfError> {
         let err = |path: &str, msg: String| GltfError::new(name, path, msg);
-        let (json_bytes, bin, glb) = if bytes.len() >= 4 && &bytes[..4] == GLB_MAGIC {
-            let version = le_u32(bytes, 4).ok_or_else(|| err("", "truncated GLB header (12 bytes needed)".into()))?;
-            let length = le_u32(bytes, 8).ok_or_else(|| err("", "truncated GLB header (12 bytes needed)".into()))? as usize;
-            if version != 2 {
-                return Err(err("", format!("GLB version 2 required, found {version}")));
-            }
-            if length > bytes.len() {
-                return Err(err("", format!("truncated GLB: header says {length} bytes, file has {}", bytes.len())));
-            }
-            let mut at = 12;
-            let mut json_chunk = None;
-            let mut bin_chunk = None;
-            while at < length {
-                let (Some(clen), Some(ctype)) = (le_u32(bytes, at), le_u32(bytes, at + 4)) else {
-                    return Err(err("", format!("truncated GLB chunk header at byte {at}")));
-                };
-                let start = at + 8;
-                let end = start.checked_add(clen as usize).filter(|&e| e <= length).ok_or_else(|| {
-                    err("", format!("GLB chunk at byte {at} ({clen} bytes) runs past the end of the file ({length} bytes)"))
-                })?;
-                match ctype {
-                    CHUNK_JSON if json_chunk.is_none() && at == 12 => json_chunk = Some(&bytes[start..end]),
-                    CHUNK_BIN if bin_chunk.is_none() && json_chunk.is_some() => bin_chunk = Some(&bytes[start..end]),
-                    CHUNK_JSON | CHUNK_BIN => return Err(err("", format!("unexpected GLB chunk at byte {at}"))),
-                    _ => {} // unknown chunks are skipped, as the spec asks
-                }
-                at = end;
-            }
-            let json_chunk = json_chunk.ok_or_else(|| err("", "GLB has no JSON chunk".into()))?;
-            (json_chunk, bin_chunk, true)
-        } else {
-            (bytes, None, false)
-        };
-        let json: Value = serde_json::from_slice(json_bytes).map_err(|e| err("", format!("invalid JSON: {e}")))?;
-        if !json.is_object() {
-            return Err(err("", "the document is not a JSON object".into()));
-        }
+        let mut bin = bin;
         let mut buffers = Vec::new();
         for (i, b) in arr(&json, "buffers").iter().enumerate() {
             let path = format!("buffers[{i}]");
@@ -198,7 +222,7 @@ impl Document {
                     let file = dir.join(percent_decode(uri));
                     std::fs::read(&file).map_err(|e| err(&path, format!("missing buffer {}: {e}", file.display())))?
                 }
-                None if i == 0 && bin.is_some() => bin.unwrap_or_default().to_vec(),
+                None if i == 0 && bin.is_some() => bin.take().unwrap_or_default(),
                 None if b.get("extensions").is_some() => Vec::new(), // e.g. meshopt fallback buffers
                 None => return Err(err(&path, "buffer has no uri and there is no GLB binary chunk for it".into())),
             };

@@ -366,7 +366,7 @@ impl<'a> Pose<'a> {
 struct PrimGeom {
     positions: Vec<f32>,
     triangles: Vec<[u32; 3]>,
-    targets: Vec<Vec<f32>>,
+    targets: Targets,
     /// (JOINTS_n, WEIGHTS_n) sets, 4 per vertex each.
     skin_sets: Vec<(Vec<u32>, Vec<f32>)>,
 }
@@ -457,21 +457,24 @@ fn load_prim(doc: &Document, m: usize, p: usize, with_targets: bool, with_skin: 
             .collect(),
         _ => (1..idx.len().saturating_sub(1)).map(|i| [idx[0], idx[i], idx[i + 1]]).collect(),
     };
-    let mut targets = Vec::new();
+    let mut targets = Targets::default();
     if with_targets {
         for (k, t) in arr(pj, "targets").iter().enumerate() {
             let tp = format!("{path}.targets[{k}]");
             match get_index(t, "POSITION", &doc.name, &tp)? {
                 Some(a) => {
-                    let d = read_finite(doc, a, 3, &format!("{tp}.POSITION"))?.values;
+                    // Checked here (so that a bad target is named whether or not a frame uses
+                    // it), read again when a frame needs it.
+                    let d = targets.read(doc, a, &tp)?;
                     if d.len() != positions.len() {
                         return Err(doc.err(&tp, format!("POSITION has {} elements, the primitive has {v} vertices", d.len() / 3)));
                     }
-                    targets.push(d);
+                    targets.accessors.push(Some((a, tp)));
                 }
-                None => targets.push(Vec::new()), // no position delta: contributes nothing
+                None => targets.accessors.push(None), // no position delta: contributes nothing
             }
         }
+        targets.held = vec![None; targets.accessors.len()];
     }
     let mut skin_sets = Vec::new();
     if with_skin {
@@ -735,20 +738,74 @@ fn frame_times(doc: &Document, clip: &Clip, layout: Layout, node: usize, opts: &
 }
 
 /// frame = base + Σ w·d (see the module notes for the exact order).
-fn morph_frame(base: &[f32], targets: &[Vec<f32>], w: &[f32], out: &mut Vec<f32>) {
-    let mut sum: Option<Vec<f32>> = None;
-    for (d, &wk) in targets.iter().zip(w) {
-        if wk == 0.0 || d.is_empty() {
-            continue;
-        }
-        match &mut sum {
-            None => sum = Some(d.iter().map(|&x| wk * x).collect()),
-            Some(s) => s.iter_mut().zip(d).for_each(|(a, &x)| *a += wk * x),
+/// The morph targets' POSITION deltas of a primitive, read when a frame first needs one and
+/// dropped after the last frame that does: a clip stored as one target per frame would
+/// otherwise be held twice while it is read (as targets and as frames).
+#[derive(Default)]
+struct Targets {
+    /// Each target's accessor and JSON path (`None`: no POSITION delta).
+    accessors: Vec<Option<(usize, String)>>,
+    held: Vec<Option<Vec<f32>>>,
+    /// Per target, the last frame with a non-zero weight (see [`Targets::plan`]).
+    last_use: Vec<usize>,
+}
+
+impl Targets {
+    fn len(&self) -> usize {
+        self.accessors.len()
+    }
+
+    fn is_empty(&self) -> bool {
+        self.accessors.is_empty()
+    }
+
+    fn read(&self, doc: &Document, accessor: usize, path: &str) -> Result<Vec<f32>, GltfError> {
+        Ok(read_finite(doc, accessor, 3, &format!("{path}.POSITION"))?.values)
+    }
+
+    /// Notes, from the weights of every frame, after which frame each target can go.
+    fn plan(&mut self, weights: &[Vec<f32>]) {
+        self.last_use = vec![0; self.len()];
+        for (f, w) in weights.iter().enumerate() {
+            for (k, &wk) in w.iter().enumerate().take(self.len()) {
+                if wk != 0.0 {
+                    self.last_use[k] = f;
+                }
+            }
         }
     }
-    match sum {
-        None => out.extend_from_slice(base),
-        Some(s) => out.extend(base.iter().zip(&s).map(|(b, d)| b + d)),
+
+    /// Frame `f`: `base + Σ wₖ·dₖ`, summed in f32 over the targets with non-zero weight in
+    /// target order (see the module's notes), appended to `out`.
+    fn morph_frame(&mut self, doc: &Document, f: usize, base: &[f32], w: &[f32], out: &mut Vec<f32>) -> Result<(), GltfError> {
+        let mut sum: Option<Vec<f32>> = None;
+        for (k, &wk) in w.iter().enumerate().take(self.len()) {
+            let Some((accessor, path)) = &self.accessors[k] else { continue };
+            if wk == 0.0 {
+                continue;
+            }
+            if self.held[k].is_none() {
+                self.held[k] = Some(self.read(doc, *accessor, path)?);
+            }
+            let d = self.held[k].as_deref().unwrap_or_default();
+            if d.is_empty() {
+                continue;
+            }
+            match &mut sum {
+                None => sum = Some(d.iter().map(|&x| wk * x).collect()),
+                Some(s) => s.iter_mut().zip(d).for_each(|(a, &x)| *a += wk * x),
+            }
+        }
+        for (held, &last) in self.held.iter_mut().zip(&self.last_use) {
+            if last <= f {
+                *held = None;
+            }
+        }
+        match sum {
+            None => out.extend_from_slice(base),
+            Some(s) => out.extend(base.iter().zip(&s).map(|(b, d)| b + d)),
+        }
+        Ok(())
     }
 }
 
@@ -766,13 +823,14 @@ pub fn read_animation(doc: &Document, r: &AnimationRef, opts: &ReadOptions) -> R
     let (times, positions, triangles) = match r.layout {
         Layout::Flipbook => read_flipbook(doc, r, &clip, opts)?,
         Layout::PerFrameMorph | Layout::MorphWeights => {
-            let g = load_prim(doc, r.mesh, r.primitive, true, false)?;
+            let mut g = load_prim(doc, r.mesh, r.primitive, true, false)?;
             let times = frame_times(doc, &clip, r.layout, node, opts)?;
             check_size(doc, times.len(), g.positions.len() / 3)?;
             let ws = weights_at(doc, &clip, r.mesh, node, g.targets.len(), &times)?;
+            g.targets.plan(&ws);
             let mut pos = Vec::with_capacity(times.len() * g.positions.len());
-            for w in &ws {
-                morph_frame(&g.positions, &g.targets, w, &mut pos);
+            for (f, w) in ws.iter().enumerate() {
+                g.targets.morph_frame(doc, f, &g.positions, w, &mut pos)?;
             }
             (times, pos, g.triangles)
         }
@@ -842,7 +900,7 @@ fn read_skinned(doc: &Document, r: &AnimationRef, clip: &Clip, node: usize, opts
         }
         None => vec![Matrix4::identity(); joints.len()],
     };
-    let g = load_prim(doc, r.mesh, r.primitive, true, true)?;
+    let mut g = load_prim(doc, r.mesh, r.primitive, true, true)?;
     let v = g.positions.len() / 3;
     for (set, (j, _)) in g.skin_sets.iter().enumerate() {
         if let Some(k) = j.iter().position(|&x| x as usize >= joints.len()) {
@@ -855,6 +913,7 @@ fn read_skinned(doc: &Document, r: &AnimationRef, clip: &Clip, node: usize, opts
     let times = fps_times(doc, clip.duration(), opts.fps.unwrap_or(DEFAULT_SKIN_FPS))?;
     check_size(doc, times.len(), v)?;
     let ws = if g.targets.is_empty() { Vec::new() } else { weights_at(doc, clip, r.mesh, node, g.targets.len(), &times)? };
+    g.targets.plan(&ws);
     let parent = parents(doc)?;
     let mut out = Vec::with_capacity(times.len() * v * 3);
     let mut morphed = Vec::with_capacity(v * 3);
@@ -868,7 +927,7 @@ fn read_skinned(doc: &Document, r: &AnimationRef, clip: &Clip, node: usize, opts
         if g.targets.is_empty() {
             morphed.extend_from_slice(&g.positions);
         } else {
-            morph_frame(&g.positions, &g.targets, &ws[f], &mut morphed);
+            g.targets.morph_frame(doc, f, &g.positions, &ws[f], &mut morphed)?;
         }
         for i in 0..v {
             let p = Vector4::new(morphed[3 * i] as f64, morphed[3 * i + 1] as f64, morphed[3 * i + 2] as f64, 1.0);
