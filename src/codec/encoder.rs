@@ -49,7 +49,7 @@ pub struct Encoded {
 pub fn encode(anim: &Animation, params: &Params) -> Result<Encoded, CodecError> {
     check_params(params)?;
     let prepared = prepare(anim)?;
-    let analysis = prepared.analyse(params);
+    let analysis = prepared.analyse_for(params, Some(params.pca_error));
     analysis.finish(params)
 }
 
@@ -163,6 +163,8 @@ pub struct Analysis<'p, 'a> {
     members: Vec<Vec<usize>>,
     /// Per segment, per cluster.
     decompositions: Vec<Vec<Decomposition>>,
+    /// The one PCA error the decompositions were cut to, if they were (see [`Prepared::analyse_for`]).
+    only_pca_error: Option<f64>,
 }
 
 impl<'a> Prepared<'a> {
@@ -176,6 +178,12 @@ impl<'a> Prepared<'a> {
 
     /// Clusters the trajectories and decomposes every cluster and segment.
     pub fn analyse(&self, params: &Params) -> Analysis<'_, 'a> {
+        self.analyse_for(params, None)
+    }
+
+    /// [`Prepared::analyse`]; with `only_pca_error` each decomposition keeps just the vectors
+    /// that PCA error takes, and the analysis serves only that error (one encode, not rate control).
+    pub(crate) fn analyse_for(&self, params: &Params, only_pca_error: Option<f64>) -> Analysis<'_, 'a> {
         let (anim, source, f) = (self.anim, &self.source, self.anim.frame_count);
         let coded = self.conn.coded_vertex_count();
         // Clusters over whole trajectories (subsampled in time for long clips).
@@ -218,7 +226,17 @@ impl<'a> Prepared<'a> {
         let decompositions = segments(f, params.segment_frames)
             .map(|range| {
                 let dim = 3 * range.len();
-                members.par_iter().map(|m| decompose(&self.cluster_rows(m, range.clone()), dim, params.max_basis)).collect()
+                members
+                    .par_iter()
+                    .map(|m| {
+                        let rows = self.cluster_rows(m, range.clone());
+                        let mut d = decompose(&rows, dim, params.max_basis);
+                        if let Some(e) = only_pca_error {
+                            d.retain_for(&rows, edge_length, e);
+                        }
+                        d
+                    })
+                    .collect()
             })
             .collect();
         Analysis {
@@ -235,6 +253,7 @@ impl<'a> Prepared<'a> {
             label_recording,
             members,
             decompositions,
+            only_pca_error,
         }
     }
 
@@ -246,12 +265,13 @@ impl<'a> Prepared<'a> {
 
 impl Analysis<'_, '_> {
     /// Whether this analysis is the one `params` would compute (same clusters, segments,
-    /// basis bound and step rule); PCA error and quantisation bits may differ.
+    /// basis bound and step rule); PCA error and quantisation bits may differ, unless it was cut to one PCA error.
     pub fn serves(&self, params: &Params) -> bool {
         self.clusters_asked == params.clusters
             && self.segment_frames == params.segment_frames
             && self.max_basis == params.max_basis
             && self.edge_adaptive_steps == params.edge_adaptive_steps
+            && self.only_pca_error.is_none_or(|e| e == params.pca_error)
     }
 
     /// Quantises and codes everything with `params`' PCA error and bits: the same bytes as

@@ -93,6 +93,18 @@ impl Decomposition {
         }
     }
 
+    /// Keeps only the vectors that [`Decomposition::truncate`] takes at `threshold`: the
+    /// same truncation afterwards, without holding up to `max_basis` directions per cluster
+    /// (on samba, 17 MB of f64 at the encoder's peak). A smaller threshold must not be asked
+    /// after this (the caller, [`super::encoder::Analysis`], refuses it).
+    pub fn retain_for(&mut self, rows: &[f32], edge_length: f64, threshold: f64) {
+        let chosen = self.truncate(rows, edge_length, threshold).basis.ncols();
+        if chosen < self.vectors.ncols() {
+            self.vectors = self.vectors.columns(0, chosen).into_owned();
+            self.values.truncate(chosen);
+        }
+    }
+
     /// Takes vectors beyond those `curve` knows until the error is at most `threshold` or
     /// no vector is left; returns how many are taken.
     fn extend(&self, curve: &mut ErrorCurve, rows: &[f32], threshold: f64) -> usize {
