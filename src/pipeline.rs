@@ -207,6 +207,107 @@ pub fn measure(original: &Animation, decoded: &Animation, ctx: &StedContext, fil
     })
 }
 
+/// Where a variant's frame comes from: its own frame 0, another stream's, or nowhere.
+enum FrameSource {
+    Own,
+    Given(Vec<f32>),
+    Absent,
+}
+
+/// What the encode report needs of one deblocking variant of a decoded stream.
+struct Variant {
+    /// Frame 0 as deblocked.
+    frame0: Vec<f32>,
+    /// The bounds of the target deltas against the POSITION, when that was given.
+    bounds: Option<Vec<extension::Bounds>>,
+    /// The errors of the frames as the file stores them against the base, when that was given.
+    quality: Option<Quality>,
+}
+
+/// Frames a variant is made and measured in at a time: enough to keep both cores busy, few
+/// enough that the report holds no copy of all frames beside the decoded ones.
+const VARIANT_BLOCK_FRAMES: usize = 16;
+
+/// Deblocks `d` in `mode` frame by frame and measures it as [`measure`] would the whole
+/// variant turned into its stored form (`extension::to_stored` against `base`), with the
+/// bounds of its targets against `position` (`extension::target_bounds`): the same figures,
+/// holding a block of frames rather than all of them.
+#[allow(clippy::too_many_arguments)]
+fn measure_variant(
+    original: &Animation,
+    ctx: &StedContext,
+    d: &codec::Decoded,
+    mode: DeblockMode,
+    slots: &extension::FrameSlots,
+    position: FrameSource,
+    base: FrameSource,
+    file: &str,
+) -> Result<Variant, Error> {
+    use rayon::prelude::*;
+    let derr = |source| Error::Deblock { file: file.to_string(), source };
+    let merr = |source| Error::Metrics { file: file.to_string(), source };
+    let deblocker = codec::signal::FrameDeblocker::new(d, mode, &DeblockParams::default()).map_err(derr)?;
+    let fc = d.animation.frame_count;
+    let mut sums = match base {
+        FrameSource::Absent => None,
+        _ => Some(metrics::FrameByFrame::new(original, ctx, &d.animation).map_err(merr)?),
+    };
+    let mut frame0 = Vec::new();
+    let mut bounds = Vec::new();
+    let mut prev: Option<Vec<f32>> = None;
+    for start in (0..fc).step_by(VARIANT_BLOCK_FRAMES) {
+        let range = start..(start + VARIANT_BLOCK_FRAMES).min(fc);
+        let mut block: Vec<Vec<f32>> = range
+            .clone()
+            .into_par_iter()
+            .map(|f| {
+                let mut x = d.animation.frame(f).to_vec();
+                deblocker.apply(f, &mut x).map(|_| x)
+            })
+            .collect::<Result<_, _>>()
+            .map_err(derr)?;
+        if start == 0 {
+            frame0 = block[0].clone();
+        }
+        fn resolve<'x>(s: &'x FrameSource, frame0: &'x [f32]) -> Option<&'x [f32]> {
+            match s {
+                FrameSource::Own => Some(frame0),
+                FrameSource::Given(x) => Some(x),
+                FrameSource::Absent => None,
+            }
+        }
+        if let Some(p) = resolve(&position, &frame0) {
+            let b: Vec<Option<extension::Bounds>> = block.par_iter().zip(range.clone()).map(|(x, k)| extension::frame_target_bounds(slots, k, x, p)).collect();
+            bounds.extend(b.into_iter().flatten());
+        }
+        if let (Some(b), Some(sums)) = (resolve(&base, &frame0), sums.as_mut()) {
+            block.par_iter_mut().zip(range.clone()).for_each(|(x, k)| extension::frame_to_stored(slots, k, x, b));
+            let terms: Vec<metrics::FrameTerms> = (0..block.len())
+                .into_par_iter()
+                .map(|j| sums.terms(start + j, if j == 0 { prev.as_deref() } else { Some(&block[j - 1]) }, &block[j]))
+                .collect::<Result<_, _>>()
+                .map_err(merr)?;
+            terms.into_iter().for_each(|t| sums.add(t));
+            prev = block.pop();
+        }
+    }
+    let quality = match sums {
+        None => None,
+        Some(s) => {
+            let m = s.finish().map_err(merr)?;
+            Some(Quality {
+                kg: m.kg,
+                sted: m.sted.sted,
+                sted_spatial: m.sted.spatial,
+                sted_temporal: m.sted.temporal,
+                max_error: m.vertex.max,
+                rms_error: m.vertex.rms,
+            })
+        }
+    };
+    Ok(Variant { frame0, bounds: (!matches!(position, FrameSource::Absent)).then_some(bounds), quality })
+}
+
 /// What encoding did to one clip of one primitive.
 #[derive(Clone, Debug, Serialize)]
 pub struct ItemReport {
@@ -353,30 +454,20 @@ pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallbac
         let mut qualities = Vec::new();
         let mut target_bounds = None;
         let modes: Vec<DeblockMode> = reported.into_iter().filter(|&m| m != DeblockMode::Signalled || d.signalling.is_some()).collect();
-        // One variant at a time, each made from the decoded stream: a copy of it for all
-        // but the last, which takes the decoded stream itself unless the second pass needs it.
-        let mut d = Some(d);
-        for (k, &mode) in modes.iter().enumerate() {
-            let keep = k + 1 < modes.len() || f > i;
-            let mut x = match &d {
-                Some(src) if keep => src.clone(),
-                _ => d.take().ok_or_else(|| Error::Input(format!("{file}: internal: the decoded stream is gone")))?,
-            };
-            deblock_decoded(&mut x, Some(mode), &DeblockParams::default(), file)?;
-            let own = x.animation.frame(0).to_vec();
-            if mode == default_mode {
-                let position = if f == i { Some(&own) } else if f < i { position_of(&coded[f]) } else { None };
-                target_bounds = position.map(|p| extension::target_bounds(&x.animation, &slots[i], p));
+        // One variant at a time, each made and measured frame by frame from the decoded stream.
+        for &mode in &modes {
+            let own = |x: Option<&Vec<f32>>| if f == i { FrameSource::Own } else { x.map_or(FrameSource::Absent, |p| FrameSource::Given(p.clone())) };
+            let position = if mode == default_mode { own(if f < i { position_of(&coded[f]) } else { None }) } else { FrameSource::Absent };
+            let theirs = if f < i { first_of(&coded[f], mode) } else { None };
+            let base = own(theirs.as_ref());
+            let v = measure_variant(a, &ctx, &d, mode, &slots[i], position, base, file)?;
+            if mode == default_mode && v.bounds.is_some() {
+                target_bounds = v.bounds;
             }
-            let base = if f == i { Some(own.clone()) } else if f < i { first_of(&coded[f], mode) } else { None };
-            if let Some(base) = base {
-                // Not kept (the bounds are taken): turned into its stored form in place.
-                extension::to_stored(&mut x.animation, &slots[i], &base);
-                qualities.push((mode, measure(a, &x.animation, &ctx, file)?));
-            }
-            first_frames.push((mode, own));
+            qualities.extend(v.quality.map(|q| (mode, q)));
+            first_frames.push((mode, v.frame0));
         }
-        let decoded = if f > i { d } else { None };
+        let decoded = if f > i { Some(d) } else { None };
         coded.push(Coded { encoded: e, params, rate, default_mode, target_bounds, first_frames, qualities, decoded, flagged_frames, encode_seconds, decode_seconds });
     }
     // Second pass for items whose filling stream came after them.
@@ -386,17 +477,13 @@ pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallbac
         let ctx = StedContext::new(a, &StedParams::default()).map_err(merr)?;
         let modes: Vec<DeblockMode> = coded[i].first_frames.iter().map(|x| x.0).collect();
         for mode in modes {
-            let mut x = d.clone();
-            deblock_decoded(&mut x, Some(mode), &DeblockParams::default(), file)?;
+            let given = |x: Option<Vec<f32>>| x.map_or(FrameSource::Absent, FrameSource::Given);
+            let position = if mode == coded[i].default_mode { given(position_of(&coded[f]).cloned()) } else { FrameSource::Absent };
+            let v = measure_variant(a, &ctx, &d, mode, &slots[i], position, given(first_of(&coded[f], mode)), file)?;
             if mode == coded[i].default_mode {
-                let bounds = position_of(&coded[f]).map(|p| extension::target_bounds(&x.animation, &slots[i], p));
-                coded[i].target_bounds = bounds;
+                coded[i].target_bounds = v.bounds;
             }
-            if let Some(base) = first_of(&coded[f], mode) {
-                extension::to_stored(&mut x.animation, &slots[i], &base);
-                let q = measure(a, &x.animation, &ctx, file)?;
-                coded[i].qualities.push((mode, q));
-            }
+            coded[i].qualities.extend(v.quality.map(|q| (mode, q)));
         }
     }
     let mut reports = Vec::new();

@@ -57,16 +57,6 @@ fn welded(d: &Decoded) -> Welded {
     Welded { representative, labels }
 }
 
-fn welded_frames(a: &Animation, w: &Welded) -> Vec<f32> {
-    let mut out = Vec::with_capacity(w.representative.len() * a.frame_count * 3);
-    for fr in 0..a.frame_count {
-        for &i in &w.representative {
-            out.extend_from_slice(&a.position(fr, i));
-        }
-    }
-    out
-}
-
 fn unweld_frame(welded_frame: &[f32], welded_of: &[u32], out: &mut [f32]) {
     for (i, &w) in welded_of.iter().enumerate() {
         out[3 * i..3 * i + 3].copy_from_slice(&welded_frame[3 * w as usize..3 * w as usize + 3]);
@@ -82,58 +72,121 @@ pub fn default_mode(d: &Decoded) -> DeblockMode {
 /// Deblocks decoded frames in place as `mode` says. `Signalled` without flags in the
 /// stream leaves the frames as they are.
 pub fn deblock_decoded(d: &mut Decoded, mode: DeblockMode, paper: &DeblockParams) -> Result<(), DeblockError> {
-    let (params, flags) = match (mode, &d.signalling) {
-        (DeblockMode::Off, _) | (DeblockMode::Signalled, None) => return Ok(()),
-        (DeblockMode::Paper, _) | (DeblockMode::Smoothed, None) => (*paper, None),
-        (DeblockMode::Signalled | DeblockMode::Smoothed, Some(s)) => (s.params, Some(s.flags.clone())),
-    };
-    let fc = d.animation.frame_count;
-    if let Some(f) = &flags {
-        if f.len() != fc {
-            return Err(DeblockError::FlagCount { found: f.len(), expected: fc });
-        }
-        // Nothing flagged (the usual case at higher rates): nothing to do, not even the topology.
-        if mode != DeblockMode::Smoothed && !f.iter().any(|&x| x) {
-            return Ok(());
-        }
+    use rayon::prelude::*;
+    let deblocker = FrameDeblocker::new(d, mode, paper)?;
+    if deblocker.is_identity() {
+        return Ok(());
     }
-    let w = welded(d);
-    let vw = w.representative.len();
-    let topo = DeblockTopology::new(vw, &d.welded_triangles, &w.labels)?;
-    if mode != DeblockMode::Smoothed {
-        // Frame by frame in place, each welded as it is deblocked (what `deblock_frames` does
-        // on a welded copy of all frames, without that copy). A frame not flagged is left as
-        // it is: the decoder gives a welded vertex's copies the same position, so welding it
-        // and back would change nothing.
-        use rayon::prelude::*;
-        let n = d.animation.vertex_count * 3;
-        let (representative, welded_of) = (&w.representative, &d.welded_of);
-        return d.animation.positions.par_chunks_mut(n.max(1)).enumerate().try_for_each(|(f, frame)| {
-            if flags.as_ref().is_some_and(|e| !e[f]) {
-                return Ok(());
+    let n = d.animation.vertex_count * 3;
+    d.animation.positions.par_chunks_mut(n.max(1)).enumerate().try_for_each(|(f, frame)| deblocker.apply(f, frame))
+}
+
+/// The deblocking of one decoded stream in one mode, one frame at a time: what
+/// [`deblock_decoded`] does to all frames, for callers that make one deblocked frame at a
+/// time from the decoded ones (the encoder's report, which would otherwise hold a deblocked
+/// copy of every frame beside the decoded ones).
+pub struct FrameDeblocker {
+    kind: DeblockerKind,
+    representative: Vec<usize>,
+    welded_of: Vec<u32>,
+    /// Whether every vertex is its own welded vertex (frames need no welding).
+    unwelded: bool,
+}
+
+enum DeblockerKind {
+    Identity,
+    /// The paper's deblocking of each frame whose flag is on (all without flags).
+    PerFrame { topo: DeblockTopology, params: DeblockParams, flags: Option<Vec<bool>> },
+    /// The smoothed cluster transforms of every frame, computed from all decoded frames at once.
+    Smoothed { topo: DeblockTopology, nets: Vec<Vec<Option<deblock::RigidTransform>>> },
+}
+
+impl FrameDeblocker {
+    /// Prepares the deblocking of `d` in `mode` (reads the frames for `Smoothed` only).
+    pub fn new(d: &Decoded, mode: DeblockMode, paper: &DeblockParams) -> Result<FrameDeblocker, DeblockError> {
+        let identity = FrameDeblocker { kind: DeblockerKind::Identity, representative: Vec::new(), welded_of: Vec::new(), unwelded: true };
+        let (params, flags) = match (mode, &d.signalling) {
+            (DeblockMode::Off, _) | (DeblockMode::Signalled, None) => return Ok(identity),
+            (DeblockMode::Paper, _) | (DeblockMode::Smoothed, None) => (*paper, None),
+            (DeblockMode::Signalled | DeblockMode::Smoothed, Some(s)) => (s.params, Some(s.flags.clone())),
+        };
+        let fc = d.animation.frame_count;
+        if let Some(f) = &flags {
+            if f.len() != fc {
+                return Err(DeblockError::FlagCount { found: f.len(), expected: fc });
             }
-            let mut welded = Vec::with_capacity(3 * vw);
-            for &i in representative {
-                welded.extend_from_slice(&frame[3 * i..3 * i + 3]);
+            // Nothing flagged (the usual case at higher rates): nothing to do, not even the topology.
+            if mode != DeblockMode::Smoothed && !f.iter().any(|&x| x) {
+                return Ok(identity);
             }
-            deblock::deblock_frame(&topo, &mut welded, &params)?;
-            unweld_frame(&welded, welded_of, frame);
-            Ok(())
-        });
+        }
+        let w = welded(d);
+        let vw = w.representative.len();
+        let topo = DeblockTopology::new(vw, &d.welded_triangles, &w.labels)?;
+        let unwelded = vw == d.animation.vertex_count && w.representative.iter().enumerate().all(|(i, &r)| r == i);
+        let mut out = FrameDeblocker { kind: DeblockerKind::Identity, representative: w.representative, welded_of: d.welded_of.clone(), unwelded };
+        out.kind = if mode != DeblockMode::Smoothed {
+            DeblockerKind::PerFrame { topo, params, flags }
+        } else {
+            // The smoothing averages cluster transforms across frames: they are computed from
+            // all frames first (each welded as it is read), then applied frame by frame.
+            let frame = |f: usize| out.welded(d.animation.frame(f));
+            let (_, nets) = deblock::smoothed_transforms(&topo, fc, &frame, &params, SMOOTHING_WINDOW, flags.as_deref())?;
+            DeblockerKind::Smoothed { topo, nets }
+        };
+        Ok(out)
     }
-    // The smoothing averages cluster transforms across frames: it needs them all at once.
-    // Where nothing is welded the frames are their own welded copy: smooth them in place.
-    if vw == d.animation.vertex_count && w.representative.iter().enumerate().all(|(i, &r)| r == i) {
-        return deblock::deblock_frames_smoothed(&topo, &mut d.animation.positions, vw, &params, SMOOTHING_WINDOW, flags.as_deref()).map(|_| ());
+
+    /// Whether no frame changes.
+    pub fn is_identity(&self) -> bool {
+        matches!(self.kind, DeblockerKind::Identity)
     }
-    let mut frames = welded_frames(&d.animation, &w);
-    deblock::deblock_frames_smoothed(&topo, &mut frames, vw, &params, SMOOTHING_WINDOW, flags.as_deref())?;
-    let a = &mut d.animation;
-    let n = a.vertex_count * 3;
-    for fr in 0..a.frame_count {
-        unweld_frame(&frames[fr * vw * 3..(fr + 1) * vw * 3], &d.welded_of, &mut a.positions[fr * n..(fr + 1) * n]);
+
+    fn welded<'f>(&self, frame: &'f [f32]) -> std::borrow::Cow<'f, [f32]> {
+        if self.unwelded {
+            return std::borrow::Cow::Borrowed(frame);
+        }
+        let mut welded = Vec::with_capacity(3 * self.representative.len());
+        for &i in &self.representative {
+            welded.extend_from_slice(&frame[3 * i..3 * i + 3]);
+        }
+        std::borrow::Cow::Owned(welded)
     }
-    Ok(())
+
+    /// Deblocks frame `f`, which `frame` holds as decoded, in place. A frame left as it is
+    /// is not welded and back: the decoder gives a welded vertex's copies the same position,
+    /// so that would change nothing.
+    pub fn apply(&self, f: usize, frame: &mut [f32]) -> Result<(), DeblockError> {
+        match &self.kind {
+            DeblockerKind::Identity => Ok(()),
+            DeblockerKind::PerFrame { topo, params, flags } => {
+                if flags.as_ref().is_some_and(|e| !e[f]) {
+                    return Ok(());
+                }
+                if self.unwelded {
+                    return deblock::deblock_frame(topo, frame, params).map(|_| ());
+                }
+                let mut welded = self.welded(frame).into_owned();
+                deblock::deblock_frame(topo, &mut welded, params)?;
+                unweld_frame(&welded, &self.welded_of, frame);
+                Ok(())
+            }
+            DeblockerKind::Smoothed { topo, nets } => {
+                let nets = nets.get(f).ok_or(DeblockError::FlagCount { found: nets.len(), expected: f + 1 })?;
+                if nets.iter().all(Option::is_none) {
+                    return Ok(());
+                }
+                if self.unwelded {
+                    deblock::apply_smoothed(topo, frame, nets);
+                    return Ok(());
+                }
+                let mut welded = self.welded(frame).into_owned();
+                deblock::apply_smoothed(topo, &mut welded, nets);
+                unweld_frame(&welded, &self.welded_of, frame);
+                Ok(())
+            }
+        }
+    }
 }
 
 /// How much a deblocked frame's squared error against the original may grow and still be
@@ -230,4 +283,59 @@ pub fn read_section(r: &mut ByteReader, frames: usize) -> Result<Signalling, Cod
         return Err(CodecError::corrupt("DBLK", at, "deblocking flags end early"));
     }
     Ok(Signalling { params: DeblockParams { threshold: threshold as f64, stop_rule, max_iterations: None }, flags })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A decoded stream of the cloth sample, coarse enough that its clusters leave cracks.
+    fn decoded_cloth() -> Decoded {
+        let anim = crate::samples::generate("waving_cloth").unwrap();
+        let params = crate::codec::Params { clusters: 6, feature_bits: 7, basis_bits: 7, pca_error: 0.05, ..Default::default() };
+        crate::codec::decode(&crate::codec::encode(&anim, &params).unwrap()).unwrap()
+    }
+
+    #[test]
+    fn frame_deblocker_makes_what_the_whole_smoothing_makes() {
+        let d = decoded_cloth();
+        let w = welded(&d);
+        assert!(w.representative.iter().enumerate().all(|(i, &r)| r == i), "the cloth is not welded: frames are their own welded copy");
+        let topo = DeblockTopology::new(w.representative.len(), &d.welded_triangles, &w.labels).unwrap();
+        // With flags in the stream, the smoothing uses them and the stream's parameters.
+        let (params, flags) = match &d.signalling {
+            Some(s) => (s.params, Some(s.flags.as_slice())),
+            None => (DeblockParams::default(), None),
+        };
+        let mut whole = d.animation.positions.clone();
+        deblock::deblock_frames_smoothed(&topo, &mut whole, d.animation.vertex_count, &params, SMOOTHING_WINDOW, flags).unwrap();
+        let deblocker = FrameDeblocker::new(&d, DeblockMode::Smoothed, &DeblockParams::default()).unwrap();
+        let mut moved = 0;
+        for f in 0..d.animation.frame_count {
+            let mut frame = d.animation.frame(f).to_vec();
+            deblocker.apply(f, &mut frame).unwrap();
+            let n = frame.len();
+            assert!(frame == whole[f * n..(f + 1) * n], "frame {f} differs");
+            moved += (frame != d.animation.frame(f)) as usize;
+        }
+        assert!(moved > 0, "the smoothing moved nothing: the test shows nothing");
+    }
+
+    #[test]
+    fn frame_deblocker_per_frame_modes_match_deblock_frame() {
+        let d = decoded_cloth();
+        let params = DeblockParams::default();
+        let w = welded(&d);
+        let topo = DeblockTopology::new(w.representative.len(), &d.welded_triangles, &w.labels).unwrap();
+        let paper = FrameDeblocker::new(&d, DeblockMode::Paper, &params).unwrap();
+        let off = FrameDeblocker::new(&d, DeblockMode::Off, &params).unwrap();
+        assert!(off.is_identity() && !paper.is_identity());
+        for f in 0..d.animation.frame_count {
+            let mut expected = d.animation.frame(f).to_vec();
+            deblock::deblock_frame(&topo, &mut expected, &params).unwrap();
+            let mut frame = d.animation.frame(f).to_vec();
+            paper.apply(f, &mut frame).unwrap();
+            assert!(frame == expected, "frame {f} differs");
+        }
+    }
 }

@@ -49,21 +49,48 @@ pub fn deblock_frames_smoothed(
     enabled: Option<&[bool]>,
 ) -> Result<Vec<FrameReport>, DeblockError> {
     let fc = frame_count_of(topo, frames, vertex_count)?;
+    let stride = 3 * vertex_count;
+    let (reports, nets) = {
+        let frames: &[f32] = frames;
+        smoothed_transforms(topo, fc, &|f| std::borrow::Cow::Borrowed(&frames[f * stride..(f + 1) * stride]), params, window, enabled)?
+    };
+    if fc > 0 {
+        frames.par_chunks_mut(stride).zip(&nets).for_each(|(frame, nets)| apply_smoothed(topo, frame, nets));
+    }
+    Ok(reports)
+}
+
+/// Each cluster's smoothed net transform in each frame (`None`: left as decoded), and the raw
+/// per-frame reports, of the `frame_count` frames that `frame` gives (V × 3 floats each, V of
+/// `topo`): the first half of [`deblock_frames_smoothed`], which reads the frames only, so
+/// that a caller can then apply them one frame at a time ([`apply_smoothed`]).
+pub fn smoothed_transforms<'f>(
+    topo: &DeblockTopology,
+    frame_count: usize,
+    frame: &(dyn Fn(usize) -> std::borrow::Cow<'f, [f32]> + Sync),
+    params: &DeblockParams,
+    window: usize,
+    enabled: Option<&[bool]>,
+) -> Result<(Vec<FrameReport>, Vec<Vec<Option<RigidTransform>>>), DeblockError> {
+    let fc = frame_count;
     check_flags(enabled, fc)?;
     if fc == 0 {
-        return Ok(Vec::new());
+        return Ok((Vec::new(), Vec::new()));
     }
     let on = |f: usize| enabled.map_or(true, |e| e[f]);
-    let stride = 3 * vertex_count;
     let kc = topo.cluster_count();
     let identity = Correction { q: UnitQuaternion::identity(), u: Vector3::zeros(), moved: false };
 
     // Per frame: the raw report, each cluster's correction and decoded centroid.
     type PerFrame = (FrameReport, Vec<Correction>, Vec<Vector3<f64>>);
-    let per_frame: Vec<PerFrame> = frames
-        .par_chunks(stride)
-        .enumerate()
-        .map(|(f, frame)| {
+    let per_frame: Vec<PerFrame> = (0..fc)
+        .into_par_iter()
+        .map(|f| {
+            let frame = frame(f);
+            let frame: &[f32] = &frame;
+            if frame.len() != 3 * topo.vertex_count() {
+                return Err(DeblockError::PositionCount { found: frame.len(), expected: 3 * topo.vertex_count() });
+            }
             let cents: Vec<Vector3<f64>> = topo.clusters.iter().map(|ct| centroid(&ct.vertices, frame)).collect();
             if !on(f) {
                 return Ok((FrameReport::default(), vec![identity; kc], cents));
@@ -116,20 +143,21 @@ pub fn deblock_frames_smoothed(
                 .collect()
         })
         .collect();
+    Ok((per_frame.into_iter().map(|p| p.0).collect(), smoothed))
+}
 
-    frames.par_chunks_mut(stride).zip(&smoothed).for_each(|(frame, nets)| {
-        for (k, net) in nets.iter().enumerate() {
-            let Some(net) = net else { continue };
-            for &v in &topo.clusters[k].vertices {
-                let i = v as usize * 3;
-                let x = net.apply([frame[i] as f64, frame[i + 1] as f64, frame[i + 2] as f64]);
-                for j in 0..3 {
-                    frame[i + j] = x[j] as f32;
-                }
+/// Applies one frame's smoothed cluster transforms (from [`smoothed_transforms`]) in place.
+pub fn apply_smoothed(topo: &DeblockTopology, frame: &mut [f32], nets: &[Option<RigidTransform>]) {
+    for (k, net) in nets.iter().enumerate() {
+        let Some(net) = net else { continue };
+        for &v in &topo.clusters[k].vertices {
+            let i = v as usize * 3;
+            let x = net.apply([frame[i] as f64, frame[i + 1] as f64, frame[i + 2] as f64]);
+            for j in 0..3 {
+                frame[i + j] = x[j] as f32;
             }
         }
-    });
-    Ok(per_frame.into_iter().map(|p| p.0).collect())
+    }
 }
 
 /// Wobble of a deblocking: with δ_f(v) = deblocked − decoded position of vertex v in frame

@@ -140,11 +140,22 @@ pub fn as_stored(frames: &Animation, slots: &FrameSlots, base: &[f32]) -> Animat
 /// for callers that do not keep the frames as decoded.
 pub fn to_stored(frames: &mut Animation, slots: &FrameSlots, base: &[f32]) {
     for k in 0..frames.frame_count.min(slots.frame_count) {
-        let stored: Vec<f32> = match slots.target_of(k) {
-            None => base.to_vec(),
-            Some(_) => deltas(frames.frame(k), base).iter().zip(base).map(|(d, b)| b + d).collect(),
-        };
-        frames.frame_mut(k).copy_from_slice(&stored);
+        frame_to_stored(slots, k, frames.frame_mut(k), base);
+    }
+}
+
+/// [`to_stored`] of frame `k` alone, in place (frames past the slots are left as they are).
+pub fn frame_to_stored(slots: &FrameSlots, k: usize, frame: &mut [f32], base: &[f32]) {
+    if k >= slots.frame_count {
+        return;
+    }
+    match slots.target_of(k) {
+        None => frame.copy_from_slice(base),
+        Some(_) => {
+            for (x, &b) in frame.iter_mut().zip(base) {
+                *x = b + super::write::exact_delta(b, *x).unwrap_or(*x - b);
+            }
+        }
     }
 }
 
@@ -200,7 +211,12 @@ pub fn position_filler(slots: &[FrameSlots], i: usize) -> usize {
 /// The bounds of the target deltas of `frames` (decoded into `slots`) against `base`, the
 /// primitive's POSITION: what [`attach`] writes as the targets' min/max.
 pub fn target_bounds(frames: &Animation, slots: &FrameSlots, base: &[f32]) -> Vec<Bounds> {
-    (0..slots.frame_count).filter(|&k| slots.target_of(k).is_some()).map(|k| bounds(&deltas(frames.frame(k), base))).collect()
+    (0..slots.frame_count).filter_map(|k| frame_target_bounds(slots, k, frames.frame(k), base)).collect()
+}
+
+/// [`target_bounds`]' entry for frame `k`: `None` when the frame is not stored as a target.
+pub fn frame_target_bounds(slots: &FrameSlots, k: usize, frame: &[f32], base: &[f32]) -> Option<Bounds> {
+    (k < slots.frame_count && slots.target_of(k).is_some()).then(|| bounds(&deltas(frame, base)))
 }
 
 /// Puts the streams into the document and strips the data they replace.

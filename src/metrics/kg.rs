@@ -12,28 +12,33 @@ pub fn kg(original: &Animation, decoded: &Animation) -> Result<f64, MetricsError
     if original.vertex_count == 0 {
         return Err(MetricsError::NoVertices);
     }
-    let v = original.vertex_count as f64;
-    let per_frame: Vec<(f64, f64)> = (0..original.frame_count)
-        .into_par_iter()
-        .map(|f| {
-            let (a, b) = (original.frame(f), decoded.frame(f));
-            let mut centroid = [0.0f64; 3];
-            for p in a.chunks_exact(3) {
-                for c in 0..3 {
-                    centroid[c] += p[c] as f64;
-                }
-            }
-            centroid.iter_mut().for_each(|c| *c /= v);
-            let mut num = 0.0;
-            let mut den = 0.0;
-            for (p, q) in a.chunks_exact(3).zip(b.chunks_exact(3)) {
-                num += dist2(p, q);
-                den += (0..3).map(|c| (p[c] as f64 - centroid[c]).powi(2)).sum::<f64>();
-            }
-            (num, den)
-        })
-        .collect();
+    let per_frame: Vec<(f64, f64)> =
+        (0..original.frame_count).into_par_iter().map(|f| frame_terms(original.frame(f), decoded.frame(f))).collect();
     let (num, den) = per_frame.iter().fold((0.0, 0.0), |(n, d), &(fnum, fden)| (n + fnum, d + fden));
+    from_sums(num, den)
+}
+
+/// One frame's share of KG's squared norms: ‖A_f − Ã_f‖² and ‖A_f − E(A)_f‖².
+pub(crate) fn frame_terms(a: &[f32], b: &[f32]) -> (f64, f64) {
+    let v = (a.len() / 3) as f64;
+    let mut centroid = [0.0f64; 3];
+    for p in a.chunks_exact(3) {
+        for c in 0..3 {
+            centroid[c] += p[c] as f64;
+        }
+    }
+    centroid.iter_mut().for_each(|c| *c /= v);
+    let mut num = 0.0;
+    let mut den = 0.0;
+    for (p, q) in a.chunks_exact(3).zip(b.chunks_exact(3)) {
+        num += dist2(p, q);
+        den += (0..3).map(|c| (p[c] as f64 - centroid[c]).powi(2)).sum::<f64>();
+    }
+    (num, den)
+}
+
+/// KG from the squared norms summed over the frames in order.
+pub(crate) fn from_sums(num: f64, den: f64) -> Result<f64, MetricsError> {
     if den == 0.0 {
         return Err(MetricsError::ZeroKgDenominator);
     }

@@ -5,12 +5,14 @@
 //! so results do not depend on the number of threads.
 
 mod diameter;
+mod frames;
 mod kg;
 mod rate;
 mod sted;
 mod vertex_error;
 
 pub use diameter::diameter;
+pub use frames::{FrameByFrame, FrameTerms, Measures};
 pub use kg::kg;
 pub use rate::bpfv;
 pub use sted::{sted, Sted, StedContext, StedParams};

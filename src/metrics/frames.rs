@@ -1,0 +1,126 @@
+//! KG, STED and vertex errors of a decoded animation that is given one frame at a time, for
+//! callers that make each decoded frame and drop it (the encoder's report measures several
+//! deblocking variants without holding a copy of all frames for each). The per-frame terms
+//! and their reduction in frame order are those of [`super::kg`], [`super::StedContext::sted`]
+//! and [`super::vertex_error`], so the figures are the same bits.
+
+use super::{check_pair, kg, vertex_error, MetricsError, Sted, StedContext, VertexError};
+use crate::animation::Animation;
+
+/// What one decoded frame adds to the measures (computed in any order or in parallel).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct FrameTerms {
+    kg: (f64, f64),
+    sted: (f64, f64),
+    vertex: (f64, f64),
+}
+
+/// The measures of a whole animation.
+#[derive(Clone, Copy, Debug)]
+pub struct Measures {
+    pub kg: f64,
+    pub sted: Sted,
+    pub vertex: VertexError,
+}
+
+/// Accumulates [`FrameTerms`] frame by frame, in frame order.
+pub struct FrameByFrame<'c, 'a> {
+    original: &'a Animation,
+    ctx: &'c StedContext<'a>,
+    next: usize,
+    kg: (f64, f64),
+    sted: (f64, f64),
+    vertex: (f64, f64),
+}
+
+impl<'c, 'a> FrameByFrame<'c, 'a> {
+    /// Measures against `original` (whose STED context `ctx` is) a decoded animation with
+    /// `decoded`'s vertex count, frame count and triangles (its positions are not read).
+    pub fn new(original: &'a Animation, ctx: &'c StedContext<'a>, decoded: &Animation) -> Result<Self, MetricsError> {
+        check_pair(original, decoded)?;
+        if original.vertex_count == 0 {
+            return Err(MetricsError::NoVertices);
+        }
+        Ok(FrameByFrame { original, ctx, next: 0, kg: (0.0, 0.0), sted: (0.0, 0.0), vertex: (0.0, 0.0) })
+    }
+
+    /// The terms of decoded frame `f`, with decoded frame `f − 1` for `f ≥ 1`.
+    pub fn terms(&self, f: usize, prev: Option<&[f32]>, frame: &[f32]) -> Result<FrameTerms, MetricsError> {
+        let n = 3 * self.original.vertex_count;
+        if let Some(i) = frame.iter().position(|x| !x.is_finite()) {
+            return Err(MetricsError::NotFinite { index: f * n + i });
+        }
+        let spatial = self.ctx.try_spatial_frame_sum(f, frame)?;
+        let temporal = match (f, prev) {
+            (0, _) => 0.0,
+            (_, Some(p)) => self.ctx.try_temporal_frame_sum(f, p, frame)?,
+            (_, None) => return Err(MetricsError::FrameOutOfRange { frame: f, frames: self.original.frame_count }),
+        };
+        let original = self.original.frame(f);
+        Ok(FrameTerms { kg: kg::frame_terms(original, frame), sted: (spatial, temporal), vertex: vertex_error::frame_terms(original, frame) })
+    }
+
+    /// Adds the terms of the next frame (frames must come in order 0, 1, 2, …).
+    pub fn add(&mut self, t: FrameTerms) {
+        self.next += 1;
+        self.kg = (self.kg.0 + t.kg.0, self.kg.1 + t.kg.1);
+        self.sted = (self.sted.0 + t.sted.0, self.sted.1 + t.sted.1);
+        self.vertex = (self.vertex.0.max(t.vertex.0), self.vertex.1 + t.vertex.1);
+    }
+
+    /// The measures, once every frame is added.
+    pub fn finish(self) -> Result<Measures, MetricsError> {
+        let frames = self.original.frame_count;
+        if self.next != frames {
+            return Err(MetricsError::FrameCountMismatch { original: frames, decoded: self.next });
+        }
+        Ok(Measures {
+            kg: kg::from_sums(self.kg.0, self.kg.1)?,
+            sted: self.ctx.combine(self.sted.0, self.sted.1),
+            vertex: vertex_error::from_sums(self.vertex.0, self.vertex.1, self.original.vertex_count * frames),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::metrics::{kg, vertex_error, StedParams};
+
+    #[test]
+    fn frame_by_frame_gives_the_whole_measures_bits() {
+        let original = crate::samples::generate("waving_cloth").unwrap();
+        // A decoded stand-in: the original with a small per-vertex, per-frame wobble.
+        let mut decoded = original.clone();
+        for (i, x) in decoded.positions.iter_mut().enumerate() {
+            *x += 1e-3 * ((i * 7919) % 13) as f32;
+        }
+        let ctx = StedContext::new(&original, &StedParams::default()).unwrap();
+        let mut sums = FrameByFrame::new(&original, &ctx, &decoded).unwrap();
+        for f in 0..decoded.frame_count {
+            let prev = (f > 0).then(|| decoded.frame(f - 1));
+            sums.add(sums.terms(f, prev, decoded.frame(f)).unwrap());
+        }
+        let m = sums.finish().unwrap();
+        let whole = ctx.sted(&decoded.positions).unwrap();
+        assert_eq!(m.kg.to_bits(), kg(&original, &decoded).unwrap().to_bits());
+        assert_eq!(m.sted.sted.to_bits(), whole.sted.to_bits());
+        assert_eq!(m.sted.temporal.to_bits(), whole.temporal.to_bits());
+        assert_eq!(m.vertex, vertex_error(&original, &decoded).unwrap());
+        assert!(m.kg > 0.0 && m.sted.sted > 0.0);
+    }
+
+    #[test]
+    fn frame_by_frame_refuses_missing_frames_and_non_finite_values() {
+        let original = crate::samples::generate("twisting_bar").unwrap();
+        let ctx = StedContext::new(&original, &StedParams::default()).unwrap();
+        let mut sums = FrameByFrame::new(&original, &ctx, &original).unwrap();
+        sums.add(sums.terms(0, None, original.frame(0)).unwrap());
+        assert!(matches!(sums.terms(1, None, original.frame(1)), Err(MetricsError::FrameOutOfRange { .. })));
+        let mut bad = original.frame(1).to_vec();
+        bad[4] = f32::NAN;
+        let n = 3 * original.vertex_count;
+        assert_eq!(sums.terms(1, Some(original.frame(0)), &bad).unwrap_err(), MetricsError::NotFinite { index: n + 4 });
+        assert!(matches!(sums.finish(), Err(MetricsError::FrameCountMismatch { .. })));
+    }
+}
