@@ -190,11 +190,14 @@ impl<'a> Prepared<'a> {
         let stride = f.div_ceil(CLUSTERING_FRAMES).max(1);
         let sampled: Vec<usize> = (0..f).step_by(stride).collect();
         let dim = 3 * sampled.len();
-        let rows: Vec<f32> = self
-            .geometry_vertices
-            .par_iter()
-            .flat_map_iter(|&k| sampled.iter().flat_map(move |&fr| anim.position(fr, source[k])))
-            .collect();
+        // Filled in place: a parallel collect of a flat map grows and joins per-thread vectors,
+        // up to twice these rows again at the encoder's peak (they are the size of the frames).
+        let mut rows = vec![0f32; dim * self.geometry_vertices.len()];
+        rows.par_chunks_mut(dim.max(1)).zip(self.geometry_vertices.par_iter()).for_each(|(row, &k)| {
+            for (x, &fr) in row.chunks_exact_mut(3).zip(&sampled) {
+                x.copy_from_slice(&anim.position(fr, source[k]));
+            }
+        });
         let clustering =
             kmeans_l1(&Trajectories { data: &rows, dim }, params.clusters.min(self.geometry_vertices.len()), KMEANS_ITERATIONS);
         drop(rows);
@@ -259,7 +262,13 @@ impl<'a> Prepared<'a> {
 
     /// The trajectories of the coded vertices `m` over `range`, row-major.
     fn cluster_rows(&self, m: &[usize], range: std::ops::Range<usize>) -> Vec<f32> {
-        m.iter().flat_map(|&kk| range.clone().flat_map(move |fr| self.anim.position(fr, self.source[kk]))).collect()
+        let mut rows = Vec::with_capacity(3 * range.len() * m.len());
+        for &kk in m {
+            for fr in range.clone() {
+                rows.extend_from_slice(&self.anim.position(fr, self.source[kk]));
+            }
+        }
+        rows
     }
 }
 
