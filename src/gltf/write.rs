@@ -69,6 +69,22 @@ fn exact_delta_search(base: f32, t: f32, d0: f32) -> Option<f32> {
     if ok(d0) {
         return Some(d0);
     }
+    // `base + d` rounds monotonically in `d`: when it lands below `t` no smaller delta can reach
+    // `t`, and above, no larger one. So only one direction can succeed, and searching it alone
+    // returns what searching up then down returns (the other direction's steps all fail). Away
+    // from zero (more than 4 ulps) the 4 steps keep the sign, so each is the bits ± k.
+    let s = base + d0;
+    let b = d0.to_bits();
+    if s != t && b & 0x7fff_ffff > 4 {
+        let bigger = (d0 > 0.0) == (s < t);
+        for k in 1..=4u32 {
+            let d = f32::from_bits(if bigger { b + k } else { b - k });
+            if ok(d) {
+                return Some(d);
+            }
+        }
+        return None;
+    }
     for up in [true, false] {
         let mut d = d0;
         for _ in 0..4 {
@@ -641,6 +657,66 @@ mod tests {
             let d = exact_delta(base, t).expect("reachable");
             assert_eq!((base + d).to_bits(), t.to_bits());
         }
+        // The one-direction search returns what the search up then down returns.
+        let reference = |base: f32, t: f32| -> Option<f32> {
+            let d0 = t - base;
+            if t.to_bits() == base.to_bits() {
+                return Some(if base.to_bits() == (-0.0f32).to_bits() { -0.0 } else { 0.0 });
+            }
+            if !d0.is_finite() {
+                return None;
+            }
+            let ok = |d: f32| (base + d).to_bits() == t.to_bits();
+            if ok(d0) {
+                return Some(d0);
+            }
+            for up in [true, false] {
+                let mut d = d0;
+                for _ in 0..4 {
+                    d = f32_step(d, up);
+                    if ok(d) {
+                        return Some(d);
+                    }
+                }
+            }
+            None
+        };
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let mut searched = [0usize; 3];
+        for i in 0..200_000 {
+            let r = next();
+            // Bases and targets of very different magnitudes (where the plain difference fails),
+            // raw bit patterns, signed zeros and neighbours.
+            let base = match i % 4 {
+                0 => f32::from_bits(r as u32),
+                1 => ((r >> 40) as f32 - 8.0e6) * 1e-3,
+                2 => [0.0, -0.0, 1.0, -1000.0][(r >> 60) as usize % 4],
+                _ => f32::from_bits((r >> 32) as u32 & 0x4fff_ffff),
+            };
+            let t = match (i / 4) % 4 {
+                0 => f32::from_bits((r >> 7) as u32 & 0xbfff_ffff),
+                3 => -base * f32::from_bits(0x3f80_0000 - ((r >> 40) as u32 % (30 << 23))),
+                1 => base + ((r >> 20) as u16 as f32 - 32768.0) * 1e-7,
+                _ => f32::from_bits(base.to_bits().wrapping_add((r >> 50) as u32 % 7).wrapping_sub(3)),
+            };
+            let (a, b) = (exact_delta(base, t), reference(base, t));
+            assert_eq!(a.map(f32::to_bits), b.map(f32::to_bits), "{base:e} -> {t:e}");
+            let d0 = t - base;
+            match b {
+                Some(d) if d.to_bits() != d0.to_bits() => searched[usize::from(d > d0)] += 1,
+                None if d0.is_finite() => searched[2] += 1,
+                _ => {}
+            }
+        }
+        // The search found deltas and failed to, many times each (found deltas are rare: ties
+        // at powers of two, where the rounding interval is lopsided).
+        assert!(searched[0] + searched[1] > 100 && searched[2] > 1000, "{searched:?}");
         // 1.0 + d is a multiple of 2^-24 near 0.3, so an odd multiple of 2^-25 is unreachable.
         let t = f32::from_bits(0.3f32.to_bits() | 1);
         assert!(exact_delta(1.0, t).is_none());
