@@ -6,7 +6,7 @@
 //! each animated primitive gets a stream in a bufferView; the accessors it replaces lose
 //! their bufferView. Decoding fills those accessors again and removes the extension.
 
-use super::{arr, read_accessor_f32, AnimationRef, Document, GltfError};
+use super::{arr, read_accessor_f32, write, AnimationRef, Document, GltfError};
 use crate::animation::Animation;
 use serde_json::{json, Map, Value};
 use std::collections::BTreeMap;
@@ -361,15 +361,6 @@ pub fn streams(doc: &Document) -> Result<Vec<StreamRef>, GltfError> {
     Ok(out)
 }
 
-fn fill_floats(doc: &mut Document, accessor: usize, values: &[f32], target: Option<u32>, with_min_max: bool, path: &str) -> Result<(), GltfError> {
-    // Sized up front: a flat_map collect would grow the vector many times.
-    let mut bytes = Vec::with_capacity(values.len() * 4);
-    for x in values {
-        bytes.extend_from_slice(&x.to_le_bytes());
-    }
-    fill_bytes(doc, accessor, &bytes, target, with_min_max.then(|| bounds(values)), path)
-}
-
 /// Coordinate-wise min and max of VEC3 values (zeros for none).
 fn bounds(values: &[f32]) -> ([f32; 3], [f32; 3]) {
     let mut lo = [f32::INFINITY; 3];
@@ -386,34 +377,150 @@ fn bounds(values: &[f32]) -> ([f32; 3], [f32; 3]) {
     (lo, hi)
 }
 
-/// A morph target's deltas as little-endian bytes, with their bounds.
-fn delta_bytes(frame: &[f32], base: &[f32]) -> (Vec<u8>, [f32; 3], [f32; 3]) {
-    let d = deltas(frame, base);
-    let (lo, hi) = bounds(&d);
-    let mut bytes = Vec::with_capacity(d.len() * 4);
-    for x in &d {
-        bytes.extend_from_slice(&x.to_le_bytes());
+fn put_floats(out: &mut [u8], values: &[f32]) {
+    for (o, x) in out.chunks_exact_mut(4).zip(values) {
+        o.copy_from_slice(&x.to_le_bytes());
     }
-    (bytes, lo, hi)
 }
 
-/// Points a FLOAT accessor at new bytes (a new bufferView), with `min`/`max` when given.
-fn fill_bytes(doc: &mut Document, accessor: usize, bytes: &[u8], target: Option<u32>, min_max: Option<([f32; 3], [f32; 3])>, path: &str) -> Result<(), GltfError> {
+/// Writes a morph target's deltas ([`deltas`] of `frame` against `base`) as little-endian bytes
+/// into `out` and returns their [`bounds`], in one pass: the same values (a block at a time, see
+/// [`write::exact_delta_block`]), and the bounds from the same comparisons in the same order.
+fn put_deltas(out: &mut [u8], frame: &[f32], base: &[f32]) -> Bounds {
+    const B: usize = write::DELTA_BLOCK;
+    let n = frame.len().min(base.len());
+    let full = n / 3 * 3;
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    let delta = |x: f32, b: f32| write::exact_delta(b, x).unwrap_or(x - b);
+    let mut put = |o: &mut [u8], d: &[f32]| {
+        for (o, v) in o.chunks_exact_mut(12).zip(d.chunks_exact(3)) {
+            for c in 0..3 {
+                lo[c] = lo[c].min(v[c]);
+                hi[c] = hi[c].max(v[c]);
+                o[4 * c..4 * c + 4].copy_from_slice(&v[c].to_le_bytes());
+            }
+        }
+    };
+    // Whole blocks (B is a multiple of 3, so each starts a vertex), then the rest one by one.
+    let blocked = full / B * B;
+    let mut d = [0f32; B];
+    for ((o, x), b) in out[..4 * blocked].chunks_exact_mut(4 * B).zip(frame[..blocked].chunks_exact(B)).zip(base[..blocked].chunks_exact(B)) {
+        let (x, b): (&[f32; B], &[f32; B]) = (x.try_into().expect("block"), b.try_into().expect("block"));
+        if !write::exact_delta_block(b, x, &mut d) {
+            for i in 0..B {
+                d[i] = delta(x[i], b[i]);
+            }
+        }
+        put(o, &d);
+    }
+    let rest: Vec<f32> = (blocked..full).map(|i| delta(frame[i], base[i])).collect();
+    put(&mut out[4 * blocked..4 * full], &rest);
+    // A length that is not a multiple of 3 (an accessor that is not VEC3): bytes, no bounds.
+    for i in full..n {
+        out[4 * i..4 * i + 4].copy_from_slice(&delta(frame[i], base[i]).to_le_bytes());
+    }
+    if n == 0 {
+        (lo, hi) = ([0.0; 3], [0.0; 3]);
+    }
+    (lo, hi)
+}
+
+/// What a view [`fill`] defers holds.
+enum Data<'a> {
+    /// `bases[i]` (the primitive's POSITION), with bounds.
+    Base(usize),
+    /// A frame's morph-target deltas against `bases[i]`, with bounds.
+    Deltas(&'a [f32], usize),
+    /// Weights, no bounds.
+    Floats(Vec<f32>),
+    Bytes(Vec<u8>),
+}
+
+/// A view whose JSON [`fill`] has written and whose bytes it writes at `offset` in buffer 0 on
+/// [`flush`]; `accessor` gets the bounds.
+struct Deferred<'a> {
+    offset: usize,
+    len: usize,
+    accessor: Option<usize>,
+    data: Data<'a>,
+}
+
+impl Deferred<'_> {
+    fn write(&self, out: &mut [u8], bases: &[Vec<f32>]) -> Option<Bounds> {
+        match &self.data {
+            Data::Base(i) => {
+                put_floats(out, &bases[*i]);
+                Some(bounds(&bases[*i]))
+            }
+            Data::Deltas(frame, i) => Some(put_deltas(out, frame, &bases[*i])),
+            Data::Floats(v) => {
+                put_floats(out, v);
+                None
+            }
+            Data::Bytes(b) => {
+                out.copy_from_slice(b);
+                None
+            }
+        }
+    }
+}
+
+/// Writes the deferred views into buffer 0, which becomes `end` bytes long: fresh zeroed memory
+/// (the allocator's zero pages, no memset, first touched by the writers in parallel) with the
+/// old bytes at its start, each view written in place, a frame per task. The results are put
+/// into the accessors in view order, so the file is the same for any thread count.
+fn flush(doc: &mut Document, pending: &mut Vec<Deferred>, bases: &[Vec<f32>], end: usize) {
+    use rayon::prelude::*;
+    if pending.is_empty() {
+        return;
+    }
+    let Some(buf) = doc.buffers.first_mut() else { return };
+    if end > buf.len() {
+        let mut grown = vec![0u8; end];
+        grown[..buf.len()].copy_from_slice(buf);
+        *buf = grown;
+    }
+    let mut slices = Vec::with_capacity(pending.len());
+    let mut rest: &mut [u8] = &mut buf[..];
+    let mut at = 0;
+    for d in pending.iter() {
+        let (_, tail) = std::mem::take(&mut rest).split_at_mut(d.offset - at);
+        let (mine, tail) = tail.split_at_mut(d.len);
+        slices.push(mine);
+        rest = tail;
+        at = d.offset + d.len;
+    }
+    let found: Vec<Option<Bounds>> = slices.into_par_iter().zip(pending.par_iter()).map(|(out, d)| d.write(out, bases)).collect();
+    for (d, b) in pending.iter().zip(found) {
+        if let (Some(acc), Some((lo, hi))) = (d.accessor, b) {
+            let a = accessor_mut(doc, acc);
+            a.insert("min".into(), json!(lo));
+            a.insert("max".into(), json!(hi));
+        }
+    }
+    pending.clear();
+}
+
+/// Points a FLOAT accessor at a new bufferView of `len` bytes written later (see [`flush`]),
+/// with `min`/`max` (placeholders until then: the keys take their place in the object now, as
+/// they did when the bytes were written at once). Returns the view's offset in buffer 0.
+fn fill_deferred(doc: &mut Document, end: &mut usize, accessor: usize, len: usize, target: Option<u32>, with_min_max: bool, path: &str) -> Result<usize, GltfError> {
     let n = doc.list("accessors").len();
     let a = doc.list("accessors").get(accessor).ok_or_else(|| doc.err(path, format!("accessor {accessor} out of range ({n} accessors)")))?;
     if a.get("componentType").and_then(Value::as_u64) != Some(FLOAT) {
         return Err(doc.err(format!("accessors[{accessor}]"), format!("{path}: the decoder fills FLOAT accessors only")));
     }
-    let view = doc.add_buffer_view(bytes, target);
-    if let Some((lo, hi)) = min_max {
+    let (view, offset) = doc.add_buffer_view_deferred(end, len, target);
+    if with_min_max {
         let a = accessor_mut(doc, accessor);
-        a.insert("min".into(), json!(lo));
-        a.insert("max".into(), json!(hi));
+        a.insert("min".into(), Value::Null);
+        a.insert("max".into(), Value::Null);
     }
     let a = accessor_mut(doc, accessor);
     a.insert("bufferView".into(), json!(view));
     a.remove("byteOffset");
-    Ok(())
+    Ok(offset)
 }
 
 /// Fills the accessors of each stream with its decoded frames (and triangles), removes
@@ -423,17 +530,12 @@ pub fn fill(doc: &mut Document, decoded: &[(StreamRef, Animation)]) -> Result<()
     for d in decoded {
         by_primitive.entry((d.0.slots.mesh, d.0.slots.primitive)).or_default().push(d);
     }
-    // The frames go to the end of buffer 0: room for all of them at once, so that the buffer
-    // is not reallocated (and briefly held twice) as it doubles.
-    // Per stream: base positions and one delta per frame, indices, a weight per frame and
-    // target, and alignment padding per view.
-    let frame_bytes: usize = decoded
-        .iter()
-        .map(|(_, a)| 4 * (a.positions.len() + 3 * a.vertex_count + 3 * a.triangles.len() + a.frame_count * a.frame_count) + 16 * (a.frame_count + 4))
-        .sum();
-    if let Some(b) = doc.buffers.first_mut() {
-        b.reserve(frame_bytes);
-    }
+    // The new views go to the end of buffer 0, their JSON first and their bytes at once on
+    // `flush` (one allocation of the final size, each view written in place, in parallel):
+    // `end` is buffer 0's length with the views deferred so far.
+    let mut end = doc.buffers.first().map_or(0, Vec::len);
+    let mut pending: Vec<Deferred> = Vec::new();
+    let mut bases: Vec<Vec<f32>> = Vec::new();
     for ((m, p), list) in by_primitive {
         let path = format!("meshes[{m}].primitives[{p}]");
         let prim = doc.json["meshes"][m]["primitives"][p].clone();
@@ -459,11 +561,19 @@ pub fn fill(doc: &mut Document, decoded: &[(StreamRef, Animation)]) -> Result<()
         let base_positions = match base {
             Some(d) => {
                 let b = d.1.frame(0).to_vec();
-                fill_floats(doc, position, &b, Some(ARRAY_BUFFER), true, &format!("{path}.attributes.POSITION"))?;
+                let offset = fill_deferred(doc, &mut end, position, 4 * b.len(), Some(ARRAY_BUFFER), true, &format!("{path}.attributes.POSITION"))?;
+                pending.push(Deferred { offset, len: 4 * b.len(), accessor: Some(position), data: Data::Base(bases.len()) });
                 b
             }
-            None => read_accessor_f32(doc, position)?.values,
+            None => {
+                // The accessor may be one filled above (shared by two primitives): its bytes first.
+                flush(doc, &mut pending, &bases, end);
+                read_accessor_f32(doc, position)?.values
+            }
         };
+        let base_index = bases.len();
+        bases.push(base_positions);
+        let n_base = bases[base_index].len();
         for (s, a) in &list {
             let sl = &s.slots;
             let mut weights = vec![0f32; sl.frame_count * targets.len()];
@@ -473,17 +583,13 @@ pub fn fill(doc: &mut Document, decoded: &[(StreamRef, Animation)]) -> Result<()
                 let acc = *targets.get(t).ok_or_else(|| doc.err(&path, format!("firstTarget: target {t} out of range ({} targets)", targets.len())))?;
                 jobs.push((k, t, acc));
             }
-            // Deltas, their bytes and bounds in parallel, a few frames per thread at a time
-            // (bounded extra memory); appended in frame order, so the file is the same for any
-            // thread count.
-            let chunk = 4 * rayon::current_num_threads().max(1);
-            for group in jobs.chunks(chunk) {
-                use rayon::prelude::*;
-                let done: Vec<(Vec<u8>, [f32; 3], [f32; 3])> = group.par_iter().map(|&(k, _, _)| delta_bytes(a.frame(k), &base_positions)).collect();
-                for (&(k, t, acc), (bytes, lo, hi)) in group.iter().zip(done) {
-                    fill_bytes(doc, acc, &bytes, Some(ARRAY_BUFFER), Some((lo, hi)), &format!("{path}.targets[{t}]"))?;
-                    weights[k * targets.len() + t] = 1.0;
-                }
+            // Each frame's deltas and bounds are computed as its bytes are written (`flush`).
+            for &(k, t, acc) in &jobs {
+                let frame = a.frame(k);
+                let len = 4 * frame.len().min(n_base);
+                let offset = fill_deferred(doc, &mut end, acc, len, Some(ARRAY_BUFFER), true, &format!("{path}.targets[{t}]"))?;
+                pending.push(Deferred { offset, len, accessor: Some(acc), data: Data::Deltas(frame, base_index) });
+                weights[k * targets.len() + t] = 1.0;
             }
             let output = doc.json["animations"][sl.animation]["samplers"][sl.sampler]["output"].as_u64().unwrap_or(u64::MAX) as usize;
             if output >= doc.list("accessors").len() {
@@ -493,7 +599,9 @@ pub fn fill(doc: &mut Document, decoded: &[(StreamRef, Animation)]) -> Result<()
             if expected != weights.len() {
                 return Err(doc.err(format!("accessors[{output}]"), format!("weights accessor holds {expected} values, the stream needs {}", weights.len())));
             }
-            fill_floats(doc, output, &weights, None, false, &format!("animations[{}].samplers[{}].output", sl.animation, sl.sampler))?;
+            let len = 4 * weights.len();
+            let offset = fill_deferred(doc, &mut end, output, len, None, false, &format!("animations[{}].samplers[{}].output", sl.animation, sl.sampler))?;
+            pending.push(Deferred { offset, len, accessor: None, data: Data::Floats(weights) });
         }
         // Where the indices are: in the extension (see `attach`), or still on the primitive.
         let ext_indices = match prim.pointer(&format!("/extensions/{EXTENSION}/indices")) {
@@ -523,7 +631,8 @@ pub fn fill(doc: &mut Document, decoded: &[(StreamRef, Animation)]) -> Result<()
                 Some(5125) => flat.flat_map(|&i| i.to_le_bytes()).collect(),
                 other => return Err(doc.err(format!("accessors[{ind}]"), format!("componentType {other:?} cannot hold {count} vertex indices"))),
             };
-            let view = doc.add_buffer_view(&bytes, Some(ELEMENT_ARRAY_BUFFER));
+            let (view, offset) = doc.add_buffer_view_deferred(&mut end, bytes.len(), Some(ELEMENT_ARRAY_BUFFER));
+            pending.push(Deferred { offset, len: bytes.len(), accessor: None, data: Data::Bytes(bytes) });
             let am = accessor_mut(doc, ind);
             am.insert("bufferView".into(), json!(view));
             am.remove("byteOffset");
@@ -548,5 +657,6 @@ pub fn fill(doc: &mut Document, decoded: &[(StreamRef, Animation)]) -> Result<()
             }
         }
     }
+    flush(doc, &mut pending, &bases, end);
     doc.compact()
 }

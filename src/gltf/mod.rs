@@ -418,13 +418,32 @@ impl Document {
         let offset = buf.len();
         buf.extend_from_slice(bytes);
         let total = buf.len();
+        self.push_view(offset, bytes.len(), total, target)
+    }
+
+    /// [`Document::add_buffer_view`] of `len` bytes that the caller writes later: the JSON (view,
+    /// buffer 0's byteLength) as if they had been appended at `*end`, which stands for buffer 0's
+    /// length with earlier deferred views and moves past this one. The caller then makes
+    /// `buffers[0]` that long, writing each deferred view at its `byteOffset` (zeros between), so
+    /// that large views can be written in one pass, in parallel, with no copy.
+    pub fn add_buffer_view_deferred(&mut self, end: &mut usize, len: usize, target: Option<u32>) -> (usize, usize) {
+        if self.buffers.is_empty() {
+            self.buffers.push(Vec::new());
+            self.list_mut("buffers").push(json!({"byteLength": 0}));
+        }
+        let offset = end.next_multiple_of(4);
+        *end = offset + len;
+        (self.push_view(offset, len, *end, target), offset)
+    }
+
+    fn push_view(&mut self, offset: usize, len: usize, total: usize, target: Option<u32>) -> usize {
         if let Some(b) = self.list_mut("buffers").get_mut(0).and_then(Value::as_object_mut) {
             b.insert("byteLength".into(), json!(total));
         }
         let mut view = Map::new();
         view.insert("buffer".into(), json!(0));
         view.insert("byteOffset".into(), json!(offset));
-        view.insert("byteLength".into(), json!(bytes.len()));
+        view.insert("byteLength".into(), json!(len));
         if let Some(t) = target {
             view.insert("target".into(), json!(t));
         }
@@ -527,7 +546,10 @@ impl Document {
             let mut written = 0usize;
             for (_, r, off) in &plan {
                 bin[written..*off].fill(0);
-                bin.copy_within(r.clone(), *off);
+                // A view already in place (the decoder writes its large views where they end up).
+                if r.start != *off {
+                    bin.copy_within(r.clone(), *off);
+                }
                 written = off + r.len();
             }
             bin.truncate(end);

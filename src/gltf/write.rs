@@ -97,6 +97,42 @@ fn exact_delta_search(base: f32, t: f32, d0: f32) -> Option<f32> {
     None
 }
 
+/// Coordinates per [`exact_delta_block`].
+pub(crate) const DELTA_BLOCK: usize = 192;
+
+/// `d[i] = exact_delta(b[i], x[i]).unwrap_or(x[i] - b[i])` for a block of coordinates, without
+/// branches so that the compiler vectorises it: on the decoded frames about one coordinate in six
+/// has no plain exact difference, at random, and the branch to the search mispredicted (3× the
+/// time). Each lane computes the plain difference `d0` and the four one-direction neighbours of
+/// [`exact_delta_search`] and selects as it does (the first that adds back exactly, else `d0`,
+/// which is also `x - b` when there is none). Returns false when a lane is one of the cases it
+/// does not follow (equal bits, a difference that is not finite or within 4 ulps of zero, a sum
+/// equal to `x` in value but not in bits): then `d` is not meaningful and the caller uses
+/// [`exact_delta`].
+#[inline]
+pub(crate) fn exact_delta_block(b: &[f32; DELTA_BLOCK], x: &[f32; DELTA_BLOCK], d: &mut [f32; DELTA_BLOCK]) -> bool {
+    let mut rare = false;
+    for i in 0..DELTA_BLOCK {
+        let (xi, bi) = (x[i], b[i]);
+        let xb = xi.to_bits();
+        let d0 = xi - bi;
+        let s = bi + d0;
+        let db = d0.to_bits();
+        let mag = db & 0x7fff_ffff;
+        let fast = (d0 != 0.0) & (mag < 0x7f80_0000) & (s.to_bits() == xb);
+        // The search's direction and its steps as bits ± k (valid away from zero, see there).
+        let inc = if (d0 > 0.0) == (s < xi) { 1u32 } else { u32::MAX };
+        let c = [1u32, 2, 3, 4].map(|k| f32::from_bits(db.wrapping_add(inc.wrapping_mul(k))));
+        let r = if (bi + c[3]).to_bits() == xb { c[3] } else { d0 };
+        let r = if (bi + c[2]).to_bits() == xb { c[2] } else { r };
+        let r = if (bi + c[1]).to_bits() == xb { c[1] } else { r };
+        let r = if (bi + c[0]).to_bits() == xb { c[0] } else { r };
+        d[i] = if fast { d0 } else { r };
+        rare |= !fast & ((mag >= 0x7f80_0000) | (mag <= 4) | (s == xi) | (xb == bi.to_bits()));
+    }
+    !rare
+}
+
 /// The base POSITION: frame 0 wherever every frame is reachable from it as `base + d` in
 /// f32; elsewhere (per coordinate) the rest pose, then the frame value of least
 /// magnitude, then -0.0 (from which every finite value is reachable: `-0 + d = d`).
@@ -717,6 +753,37 @@ mod tests {
         // The search found deltas and failed to, many times each (found deltas are rare: ties
         // at powers of two, where the rounding interval is lopsided).
         assert!(searched[0] + searched[1] > 100 && searched[2] > 1000, "{searched:?}");
+        // The block version agrees wherever it says it applies, and applies to most blocks of
+        // ordinary coordinates.
+        let (mut applied, mut blocks) = (0, 0);
+        for i in 0..2_000 {
+            let mut b = [0f32; DELTA_BLOCK];
+            let mut x = [0f32; DELTA_BLOCK];
+            for j in 0..DELTA_BLOCK {
+                let r = next();
+                b[j] = ((r >> 40) as f32 - 8.0e6) * 1e-4;
+                x[j] = match (r >> 8) % 4 {
+                    0 => b[j] + ((r >> 20) as u16 as f32 - 32768.0) * 1e-5,
+                    1 => ((r >> 12) as u16 as f32 - 32768.0) * 1e-6,
+                    2 => -b[j] * f32::from_bits(0x3f80_0000 - ((r >> 30) as u32 % (30 << 23))),
+                    _ => b[j] * 1.5,
+                };
+                // Now and then one of the cases the block leaves to the scalar function.
+                if i % 10 == 0 && j == (r >> 50) as usize % DELTA_BLOCK {
+                    x[j] = [b[j], -0.0, f32::INFINITY, b[j] + f32::from_bits(3)][i / 10 % 4];
+                }
+            }
+            let mut d = [0f32; DELTA_BLOCK];
+            blocks += 1;
+            if exact_delta_block(&b, &x, &mut d) {
+                applied += 1;
+                for j in 0..DELTA_BLOCK {
+                    let want = exact_delta(b[j], x[j]).unwrap_or(x[j] - b[j]);
+                    assert_eq!(d[j].to_bits(), want.to_bits(), "{:e} -> {:e}", b[j], x[j]);
+                }
+            }
+        }
+        assert!(applied > blocks / 2 && applied < blocks, "{applied} of {blocks}");
         // 1.0 + d is a multiple of 2^-24 near 0.3, so an odd multiple of 2^-25 is unreachable.
         let t = f32::from_bits(0.3f32.to_bits() | 1);
         assert!(exact_delta(1.0, t).is_none());
