@@ -178,6 +178,7 @@ pub fn decode_timed(bytes: &[u8], limits: &Limits) -> Result<(Decoded, DecodeTim
         }
     }
     let parallelograms = features::parallelograms(coded, &conn.triangles);
+    let mut blocks = Vec::new();
     lap(&mut times_of.labels);
     for range in segments(f, header.segment_frames as usize) {
         let dim = 3 * range.len();
@@ -201,7 +202,7 @@ pub fn decode_timed(bytes: &[u8], limits: &Limits) -> Result<(Decoded, DecodeTim
             }
         }
         lap(&mut times_of.entropy);
-        super::reconstruct(&bases, &members, &geometry.features, &steps, range.clone(), v, &targets, &mut positions);
+        super::reconstruct(&bases, &members, &geometry.features, &steps, range.clone(), v, &targets, &mut positions, &mut blocks);
         lap(&mut times_of.reconstruction);
     }
     if basis_dec.overrun() {

@@ -208,8 +208,13 @@ pub(crate) fn reconstruct(
     v: usize,
     targets: &Targets,
     out: &mut [f32],
+    scratch: &mut Vec<Vec<f32>>,
 ) {
     use rayon::prelude::*;
+    // The per-cluster blocks are kept from window to window and segment to segment (the
+    // caller's `scratch`): freed and allocated anew, each block was mapped and page-faulted
+    // again every window (as much fresh memory in all as the output).
+    scratch.resize_with(bases.len(), Vec::new);
     let dim = 3 * range.len();
     let frame_len = 3 * v;
     // A window of frames at a time, so that the per-cluster blocks hold a window of every
@@ -220,14 +225,16 @@ pub(crate) fn reconstruct(
         let o = 3 * (wr.start - range.start);
         let dl = 3 * wr.len();
         // Per cluster the members' trajectories over the window, vertex-major, as f32.
-        let blocks: Vec<Vec<f32>> = bases
-            .par_iter()
+        scratch
+            .par_iter_mut()
+            .zip(bases.par_iter())
             .zip(members.par_iter())
             .zip(steps.par_iter())
-            .map(|((b, m), &step)| {
+            .for_each(|(((t, b), m), &step)| {
                 let n = b.basis.ncols();
                 let basis = b.basis.as_slice();
-                let mut t = vec![0f32; dl * m.len()];
+                // Every element is written below (each vertex's window), so no zeroing.
+                t.resize(dl * m.len(), 0.0);
                 let mut acc = vec![0f64; dl * VERTEX_BLOCK];
                 let mut coef = vec![0f64; n * VERTEX_BLOCK];
                 for (chunk, dst) in m.chunks(VERTEX_BLOCK).zip(t.chunks_mut(dl * VERTEX_BLOCK)) {
@@ -264,9 +271,8 @@ pub(crate) fn reconstruct(
                         *d = *x as f32;
                     }
                 }
-                t
-            })
-            .collect();
+            });
+        let blocks = &*scratch;
         // Scatter to the input layout, a tile of frames per task (each task reads a short
         // contiguous run of every trajectory and writes whole frames).
         out[wr.start * frame_len..wr.end * frame_len].par_chunks_mut(FRAME_TILE * frame_len).enumerate().for_each(|(tile, dst)| {
@@ -372,7 +378,7 @@ mod tests {
             let mut reference = vec![0f32; coded * frames * 3];
             reconstruct_reference(&bases, &members, &features, &steps, segment.clone(), coded, &mut reference);
             let mut out = vec![f32::NAN; v * frames * 3];
-            reconstruct(&bases, &members, &features, &steps, segment.clone(), v, &targets, &mut out);
+            reconstruct(&bases, &members, &features, &steps, segment.clone(), v, &targets, &mut out, &mut Vec::new());
             for fr in segment.clone() {
                 for k in 0..coded {
                     let want = &reference[(fr * coded + k) * 3..(fr * coded + k) * 3 + 3];
