@@ -69,6 +69,22 @@ fn exact_delta_search(base: f32, t: f32, d0: f32) -> Option<f32> {
     if ok(d0) {
         return Some(d0);
     }
+    // `base + d` rounds monotonically in `d`: when it lands below `t` no smaller delta can reach
+    // `t`, and above, no larger one. So only one direction can succeed, and searching it alone
+    // returns what searching up then down returns (the other direction's steps all fail). Away
+    // from zero (more than 4 ulps) the 4 steps keep the sign, so each is the bits ± k.
+    let s = base + d0;
+    let b = d0.to_bits();
+    if s != t && b & 0x7fff_ffff > 4 {
+        let bigger = (d0 > 0.0) == (s < t);
+        for k in 1..=4u32 {
+            let d = f32::from_bits(if bigger { b + k } else { b - k });
+            if ok(d) {
+                return Some(d);
+            }
+        }
+        return None;
+    }
     for up in [true, false] {
         let mut d = d0;
         for _ in 0..4 {
@@ -79,6 +95,42 @@ fn exact_delta_search(base: f32, t: f32, d0: f32) -> Option<f32> {
         }
     }
     None
+}
+
+/// Coordinates per [`exact_delta_block`].
+pub(crate) const DELTA_BLOCK: usize = 192;
+
+/// `d[i] = exact_delta(b[i], x[i]).unwrap_or(x[i] - b[i])` for a block of coordinates, without
+/// branches so that the compiler vectorises it: on the decoded frames about one coordinate in six
+/// has no plain exact difference, at random, and the branch to the search mispredicted (3× the
+/// time). Each lane computes the plain difference `d0` and the four one-direction neighbours of
+/// [`exact_delta_search`] and selects as it does (the first that adds back exactly, else `d0`,
+/// which is also `x - b` when there is none). Returns false when a lane is one of the cases it
+/// does not follow (equal bits, a difference that is not finite or within 4 ulps of zero, a sum
+/// equal to `x` in value but not in bits): then `d` is not meaningful and the caller uses
+/// [`exact_delta`].
+#[inline]
+pub(crate) fn exact_delta_block(b: &[f32; DELTA_BLOCK], x: &[f32; DELTA_BLOCK], d: &mut [f32; DELTA_BLOCK]) -> bool {
+    let mut rare = false;
+    for i in 0..DELTA_BLOCK {
+        let (xi, bi) = (x[i], b[i]);
+        let xb = xi.to_bits();
+        let d0 = xi - bi;
+        let s = bi + d0;
+        let db = d0.to_bits();
+        let mag = db & 0x7fff_ffff;
+        let fast = (d0 != 0.0) & (mag < 0x7f80_0000) & (s.to_bits() == xb);
+        // The search's direction and its steps as bits ± k (valid away from zero, see there).
+        let inc = if (d0 > 0.0) == (s < xi) { 1u32 } else { u32::MAX };
+        let c = [1u32, 2, 3, 4].map(|k| f32::from_bits(db.wrapping_add(inc.wrapping_mul(k))));
+        let r = if (bi + c[3]).to_bits() == xb { c[3] } else { d0 };
+        let r = if (bi + c[2]).to_bits() == xb { c[2] } else { r };
+        let r = if (bi + c[1]).to_bits() == xb { c[1] } else { r };
+        let r = if (bi + c[0]).to_bits() == xb { c[0] } else { r };
+        d[i] = if fast { d0 } else { r };
+        rare |= !fast & ((mag >= 0x7f80_0000) | (mag <= 4) | (s == xi) | (xb == bi.to_bits()));
+    }
+    !rare
 }
 
 /// The base POSITION: frame 0 wherever every frame is reachable from it as `base + d` in
@@ -641,6 +693,97 @@ mod tests {
             let d = exact_delta(base, t).expect("reachable");
             assert_eq!((base + d).to_bits(), t.to_bits());
         }
+        // The one-direction search returns what the search up then down returns.
+        let reference = |base: f32, t: f32| -> Option<f32> {
+            let d0 = t - base;
+            if t.to_bits() == base.to_bits() {
+                return Some(if base.to_bits() == (-0.0f32).to_bits() { -0.0 } else { 0.0 });
+            }
+            if !d0.is_finite() {
+                return None;
+            }
+            let ok = |d: f32| (base + d).to_bits() == t.to_bits();
+            if ok(d0) {
+                return Some(d0);
+            }
+            for up in [true, false] {
+                let mut d = d0;
+                for _ in 0..4 {
+                    d = f32_step(d, up);
+                    if ok(d) {
+                        return Some(d);
+                    }
+                }
+            }
+            None
+        };
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let mut searched = [0usize; 3];
+        for i in 0..200_000 {
+            let r = next();
+            // Bases and targets of very different magnitudes (where the plain difference fails),
+            // raw bit patterns, signed zeros and neighbours.
+            let base = match i % 4 {
+                0 => f32::from_bits(r as u32),
+                1 => ((r >> 40) as f32 - 8.0e6) * 1e-3,
+                2 => [0.0, -0.0, 1.0, -1000.0][(r >> 60) as usize % 4],
+                _ => f32::from_bits((r >> 32) as u32 & 0x4fff_ffff),
+            };
+            let t = match (i / 4) % 4 {
+                0 => f32::from_bits((r >> 7) as u32 & 0xbfff_ffff),
+                3 => -base * f32::from_bits(0x3f80_0000 - ((r >> 40) as u32 % (30 << 23))),
+                1 => base + ((r >> 20) as u16 as f32 - 32768.0) * 1e-7,
+                _ => f32::from_bits(base.to_bits().wrapping_add((r >> 50) as u32 % 7).wrapping_sub(3)),
+            };
+            let (a, b) = (exact_delta(base, t), reference(base, t));
+            assert_eq!(a.map(f32::to_bits), b.map(f32::to_bits), "{base:e} -> {t:e}");
+            let d0 = t - base;
+            match b {
+                Some(d) if d.to_bits() != d0.to_bits() => searched[usize::from(d > d0)] += 1,
+                None if d0.is_finite() => searched[2] += 1,
+                _ => {}
+            }
+        }
+        // The search found deltas and failed to, many times each (found deltas are rare: ties
+        // at powers of two, where the rounding interval is lopsided).
+        assert!(searched[0] + searched[1] > 100 && searched[2] > 1000, "{searched:?}");
+        // The block version agrees wherever it says it applies, and applies to most blocks of
+        // ordinary coordinates.
+        let (mut applied, mut blocks) = (0, 0);
+        for i in 0..2_000 {
+            let mut b = [0f32; DELTA_BLOCK];
+            let mut x = [0f32; DELTA_BLOCK];
+            for j in 0..DELTA_BLOCK {
+                let r = next();
+                b[j] = ((r >> 40) as f32 - 8.0e6) * 1e-4;
+                x[j] = match (r >> 8) % 4 {
+                    0 => b[j] + ((r >> 20) as u16 as f32 - 32768.0) * 1e-5,
+                    1 => ((r >> 12) as u16 as f32 - 32768.0) * 1e-6,
+                    2 => -b[j] * f32::from_bits(0x3f80_0000 - ((r >> 30) as u32 % (30 << 23))),
+                    _ => b[j] * 1.5,
+                };
+                // Now and then one of the cases the block leaves to the scalar function.
+                if i % 10 == 0 && j == (r >> 50) as usize % DELTA_BLOCK {
+                    x[j] = [b[j], -0.0, f32::INFINITY, b[j] + f32::from_bits(3)][i / 10 % 4];
+                }
+            }
+            let mut d = [0f32; DELTA_BLOCK];
+            blocks += 1;
+            if exact_delta_block(&b, &x, &mut d) {
+                applied += 1;
+                for j in 0..DELTA_BLOCK {
+                    let want = exact_delta(b[j], x[j]).unwrap_or(x[j] - b[j]);
+                    assert_eq!(d[j].to_bits(), want.to_bits(), "{:e} -> {:e}", b[j], x[j]);
+                }
+            }
+        }
+        assert!(applied > blocks / 2 && applied < blocks, "{applied} of {blocks}");
         // 1.0 + d is a multiple of 2^-24 near 0.3, so an odd multiple of 2^-25 is unreachable.
         let t = f32::from_bits(0.3f32.to_bits() | 1);
         assert!(exact_delta(1.0, t).is_none());
