@@ -238,24 +238,30 @@ pub fn compress(loaded: &Loaded, params: &Params, file: &str) -> Result<Vec<u8>,
 pub fn bench_file(path: &Path, opts: &BenchOptions) -> Result<FileBench, pipeline::Error> {
     let file = path.display().to_string();
     let t = Instant::now();
-    let loaded = pipeline::load(path, &ReadOptions::default())?;
+    let mut loaded = pipeline::load(path, &ReadOptions::default())?;
+    // As `coddyac encode` does: the targets' data are in the items now.
+    loaded.drop_replaced_data()?;
     let load_seconds = t.elapsed().as_secs_f64();
     bench_loaded(loaded, &file, load_seconds, opts)
 }
 
-/// Benchmarks an animation already in memory (e.g. a generated one) as if loaded from a file.
-pub fn bench_animation(anim: &Animation, name: &str, opts: &BenchOptions) -> Result<FileBench, pipeline::Error> {
-    let doc = crate::gltf::document_from_animation(anim, name)?;
+/// Benchmarks an animation already in memory (e.g. a generated one) as if loaded from a file:
+/// it is written to a GLB, dropped, and read back the way `coddyac encode` loads a file (so
+/// the memory figures see what a command would hold, not the caller's copy beside it).
+pub fn bench_animation(anim: Animation, name: &str, opts: &BenchOptions) -> Result<FileBench, pipeline::Error> {
+    let doc = crate::gltf::document_from_animation(&anim, name)?;
+    drop(anim);
     let glb = doc.to_glb()?;
+    drop(doc);
     let t = Instant::now();
-    let doc = Document::from_slice(&glb, None, name)?;
-    drop(glb);
+    let doc = Document::from_vec(glb, None, name)?;
     let refs = crate::gltf::find_animations(&doc, &ReadOptions::default())?;
     let items = refs
         .into_iter()
         .map(|r| crate::gltf::read_animation(&doc, &r, &ReadOptions::default()).map(|a| (r, a)))
         .collect::<Result<Vec<_>, _>>()?;
-    let loaded = Loaded { doc, items, input_bytes: 0 };
+    let mut loaded = Loaded { doc, items, input_bytes: 0 };
+    loaded.drop_replaced_data()?;
     bench_loaded(loaded, name, t.elapsed().as_secs_f64(), opts)
 }
 
@@ -588,8 +594,7 @@ pub fn scaling(sizes: &[(usize, usize)], opts: &BenchOptions) -> Result<Vec<Scal
         let anim = crate::samples::large(v, f);
         let name = format!("large-{}x{}", anim.vertex_count, anim.frame_count);
         let (vertices, frames) = (anim.vertex_count, anim.frame_count);
-        let bench = bench_animation(&anim, &name, &BenchOptions { whole_command: false, ..opts.clone() })?;
-        drop(anim);
+        let bench = bench_animation(anim, &name, &BenchOptions { whole_command: false, ..opts.clone() })?;
         let mvf = bench.vertex_frames as f64 / 1e6;
         let st = &bench.decode_stages;
         let stages = [
@@ -711,7 +716,7 @@ fn run_in_pool(req: &Request) -> Result<Outcome, String> {
         let name = input.to_string_lossy();
         if !input.exists() {
             if let Some(a) = crate::samples::generate(&name) {
-                out.files.push(bench_animation(&a, &name, &opts).map_err(|e| e.to_string())?);
+                out.files.push(bench_animation(a, &name, &opts).map_err(|e| e.to_string())?);
                 continue;
             }
         }

@@ -224,19 +224,17 @@ struct Variant {
     quality: Option<Quality>,
 }
 
-/// Frames a variant is made and measured in at a time: enough to keep both cores busy, few
-/// enough that the report holds no copy of all frames beside the decoded ones.
-const VARIANT_BLOCK_FRAMES: usize = 16;
-
-/// Deblocks `d` in `mode` frame by frame and measures it as [`measure`] would the whole
-/// variant turned into its stored form (`extension::to_stored` against `base`), with the
-/// bounds of its targets against `position` (`extension::target_bounds`): the same figures,
-/// holding a block of frames rather than all of them.
+/// Deblocks the decoded `frames` (of `d`, whose own positions are not read) in `mode` a
+/// window at a time and measures them as [`measure`] would the whole variant turned into its
+/// stored form (`extension::to_stored` against `base`), with the bounds of its targets against
+/// `position` (`extension::target_bounds`): the same figures, holding a window of frames rather
+/// than all of them.
 #[allow(clippy::too_many_arguments)]
 fn measure_variant(
     original: &Animation,
     ctx: &StedContext,
     d: &codec::Decoded,
+    frames: &impl codec::signal::DecodedFrames,
     mode: DeblockMode,
     slots: &extension::FrameSlots,
     position: FrameSource,
@@ -246,51 +244,45 @@ fn measure_variant(
     use rayon::prelude::*;
     let derr = |source| Error::Deblock { file: file.to_string(), source };
     let merr = |source| Error::Metrics { file: file.to_string(), source };
-    let deblocker = codec::signal::FrameDeblocker::new(d, mode, &DeblockParams::default()).map_err(derr)?;
-    let fc = d.animation.frame_count;
+    let deblocker = codec::signal::FrameDeblocker::new(d, frames, mode, &DeblockParams::default()).map_err(derr)?;
+    let n = (3 * d.animation.vertex_count).max(1);
     let mut sums = match base {
         FrameSource::Absent => None,
         _ => Some(metrics::FrameByFrame::new(original, ctx, &d.animation).map_err(merr)?),
     };
+    fn resolve<'x>(s: &'x FrameSource, frame0: &'x [f32]) -> Option<&'x [f32]> {
+        match s {
+            FrameSource::Own => Some(frame0),
+            FrameSource::Given(x) => Some(x),
+            FrameSource::Absent => None,
+        }
+    }
     let mut frame0 = Vec::new();
     let mut bounds = Vec::new();
     let mut prev: Option<Vec<f32>> = None;
-    for start in (0..fc).step_by(VARIANT_BLOCK_FRAMES) {
-        let range = start..(start + VARIANT_BLOCK_FRAMES).min(fc);
-        let mut block: Vec<Vec<f32>> = range
-            .clone()
-            .into_par_iter()
-            .map(|f| {
-                let mut x = d.animation.frame(f).to_vec();
-                deblocker.apply(f, &mut x).map(|_| x)
-            })
-            .collect::<Result<_, _>>()
-            .map_err(derr)?;
-        if start == 0 {
-            frame0 = block[0].clone();
-        }
-        fn resolve<'x>(s: &'x FrameSource, frame0: &'x [f32]) -> Option<&'x [f32]> {
-            match s {
-                FrameSource::Own => Some(frame0),
-                FrameSource::Given(x) => Some(x),
-                FrameSource::Absent => None,
-            }
+    frames.for_each_window(|range, window| {
+        window.par_chunks_mut(n).zip(range.clone()).try_for_each(|(x, f)| deblocker.apply(f, x)).map_err(derr)?;
+        if range.start == 0 {
+            frame0 = window[..n.min(window.len())].to_vec();
         }
         if let Some(p) = resolve(&position, &frame0) {
-            let b: Vec<Option<extension::Bounds>> = block.par_iter().zip(range.clone()).map(|(x, k)| extension::frame_target_bounds(slots, k, x, p)).collect();
+            let b: Vec<Option<extension::Bounds>> = window.par_chunks(n).zip(range.clone()).map(|(x, k)| extension::frame_target_bounds(slots, k, x, p)).collect();
             bounds.extend(b.into_iter().flatten());
         }
         if let (Some(b), Some(sums)) = (resolve(&base, &frame0), sums.as_mut()) {
-            block.par_iter_mut().zip(range.clone()).for_each(|(x, k)| extension::frame_to_stored(slots, k, x, b));
-            let terms: Vec<metrics::FrameTerms> = (0..block.len())
+            window.par_chunks_mut(n).zip(range.clone()).for_each(|(x, k)| extension::frame_to_stored(slots, k, x, b));
+            let (shared, window) = (&*sums, &*window);
+            let frame = |j: usize| &window[j * n..(j + 1) * n];
+            let terms: Vec<metrics::FrameTerms> = (0..range.len())
                 .into_par_iter()
-                .map(|j| sums.terms(start + j, if j == 0 { prev.as_deref() } else { Some(&block[j - 1]) }, &block[j]))
+                .map(|j| shared.terms(range.start + j, if j == 0 { prev.as_deref() } else { Some(frame(j - 1)) }, frame(j)))
                 .collect::<Result<_, _>>()
                 .map_err(merr)?;
             terms.into_iter().for_each(|t| sums.add(t));
-            prev = block.pop();
+            prev = range.len().checked_sub(1).map(|j| frame(j).to_vec());
         }
-    }
+        Ok::<(), Error>(())
+    })?;
     let quality = match sums {
         None => None,
         Some(s) => {
@@ -409,7 +401,7 @@ pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallbac
         first_frames: Vec<(DeblockMode, Vec<f32>)>,
         qualities: Vec<(DeblockMode, Quality)>,
         /// Kept only when the filling stream comes later, for the second pass.
-        decoded: Option<codec::Decoded>,
+        decoded: Option<codec::Parts>,
         flagged_frames: Option<usize>,
         encode_seconds: f64,
         decode_seconds: f64,
@@ -444,10 +436,15 @@ pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallbac
         };
         let encode_seconds = t.elapsed().as_secs_f64();
         let t = Instant::now();
-        let d = codec::decode(&e.bytes).map_err(cerr)?;
+        // Decoded without making the frames, which each variant below makes a window at a
+        // time (all of them beside the input were the report's peak); the decode time counts
+        // one pass that makes them.
+        let parts = codec::decode_parts(&e.bytes).map_err(cerr)?;
+        codec::signal::DecodedFrames::for_each_window(&parts, |_, _| Ok::<(), Error>(()))?;
         let decode_seconds = t.elapsed().as_secs_f64();
+        let d = &parts.decoded;
         let flagged_frames = d.signalling.as_ref().map(|s| s.flags.iter().filter(|&&f| f).count());
-        let default_mode = codec::signal::default_mode(&d);
+        let default_mode = codec::signal::default_mode(d);
         let f = filler(i);
         let ctx = StedContext::new(a, &StedParams::default()).map_err(merr)?;
         let mut first_frames = Vec::new();
@@ -460,14 +457,14 @@ pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallbac
             let position = if mode == default_mode { own(if f < i { position_of(&coded[f]) } else { None }) } else { FrameSource::Absent };
             let theirs = if f < i { first_of(&coded[f], mode) } else { None };
             let base = own(theirs.as_ref());
-            let v = measure_variant(a, &ctx, &d, mode, &slots[i], position, base, file)?;
+            let v = measure_variant(a, &ctx, d, &parts, mode, &slots[i], position, base, file)?;
             if mode == default_mode && v.bounds.is_some() {
                 target_bounds = v.bounds;
             }
             qualities.extend(v.quality.map(|q| (mode, q)));
             first_frames.push((mode, v.frame0));
         }
-        let decoded = if f > i { Some(d) } else { None };
+        let decoded = if f > i { Some(parts) } else { None };
         coded.push(Coded { encoded: e, params, rate, default_mode, target_bounds, first_frames, qualities, decoded, flagged_frames, encode_seconds, decode_seconds });
     }
     // Second pass for items whose filling stream came after them.
@@ -479,7 +476,7 @@ pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallbac
         for mode in modes {
             let given = |x: Option<Vec<f32>>| x.map_or(FrameSource::Absent, FrameSource::Given);
             let position = if mode == coded[i].default_mode { given(position_of(&coded[f]).cloned()) } else { FrameSource::Absent };
-            let v = measure_variant(a, &ctx, &d, mode, &slots[i], position, given(first_of(&coded[f], mode)), file)?;
+            let v = measure_variant(a, &ctx, &d.decoded, &d, mode, &slots[i], position, given(first_of(&coded[f], mode)), file)?;
             if mode == coded[i].default_mode {
                 coded[i].target_bounds = v.bounds;
             }

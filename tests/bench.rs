@@ -185,16 +185,17 @@ fn decoding_is_the_same_for_one_and_two_threads() {
 
 /// The encoder's peak memory (after loading) on a generated sample large enough that the
 /// process's fixed ~10 MiB is under half the float32 frames: 12.7× before the STED context
-/// stopped caching 4× the frames in f64 and the signalling stopped copying all frames,
-/// 6.8× after (2 threads, this machine). The bound sits between, so that a cache or a copy of
-/// the frames of that size coming back fails here.
+/// stopped caching 4× the frames in f64 and the signalling stopped copying all frames, 6.8×
+/// after, 2.7× since the load holds no copy beside the frames and the signalling decodes a
+/// window of frames at a time (2 threads, this machine). The bound, the aim of three
+/// times the frames, fails if a copy of the frames comes back.
 #[test]
-fn encode_peak_memory_stays_below_eight_times_the_frames() {
+fn encode_peak_memory_stays_below_three_times_the_frames() {
     if !std::path::Path::new("/proc/self/status").exists() {
         return; // peaks are read from /proc
     }
     let v = run(&["bench", "large-40000x60", "--threads", "2", "--repeat", "1", "--json"]);
     let b = &v["files"][0];
     let ratio = f(b, "encode_peak_over_float32");
-    assert!(ratio < 8.0, "encode peak {ratio:.2}× the float32 frames ({} bytes)", b["float32_bytes"]);
+    assert!(ratio < 3.0, "encode peak {ratio:.2}× the float32 frames ({} bytes)", b["float32_bytes"]);
 }

@@ -99,10 +99,11 @@ fn target_data_used_elsewhere_is_kept() {
 }
 
 /// Max RSS of the whole `coddyac encode` on samba (medium) over its float32 frames: 6.4×
-/// before this round, 4.5× after (2 cores, this machine; the encoder's own clustering and PCA
-/// are most of what is left). The bound sits between, with room for a loaded machine.
+/// two rounds ago, 4.5× after the third, 2.4× since the report measures its deblocking
+/// variants and the encoder scores its own a window of decoded frames at a time (2 cores,
+/// this machine). The bound is the aim, three times the frames.
 #[test]
-fn encode_command_peak_stays_below_five_and_a_half_times_the_frames() {
+fn encode_command_peak_stays_below_three_times_the_frames() {
     let Some(path) = support::shared_file("samba/samba.glb") else { return };
     let time = std::path::Path::new("/usr/bin/time");
     if !time.exists() {
@@ -129,5 +130,5 @@ fn encode_command_peak_stays_below_five_and_a_half_times_the_frames() {
     let frames_bytes = item["vertices"].as_f64().unwrap() * item["frames"].as_f64().unwrap() * 12.0;
     let kib: f64 = std::fs::read_to_string(&report).unwrap().lines().last().unwrap().trim().parse().unwrap();
     let ratio = kib * 1024.0 / frames_bytes;
-    assert!(ratio < 5.5, "encode peak {:.1} MiB = {ratio:.2}× the float32 frames", kib / 1024.0);
+    assert!(ratio < 3.0, "encode peak {:.1} MiB = {ratio:.2}× the float32 frames", kib / 1024.0);
 }

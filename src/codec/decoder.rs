@@ -39,6 +39,67 @@ pub fn decode(bytes: &[u8], limits: &Limits) -> Result<Decoded, CodecError> {
 
 /// [`decode`] with the wall-clock time of each stage (for benchmarks).
 pub fn decode_timed(bytes: &[u8], limits: &Limits) -> Result<(Decoded, DecodeTimes), CodecError> {
+    let (parts, mut times_of) = decode_parts(bytes, limits)?;
+    let clock = Instant::now();
+    let decoded = parts.into_decoded();
+    times_of.reconstruction += clock.elapsed().as_secs_f64();
+    Ok((decoded, times_of))
+}
+
+/// One segment's decoded bases and quantised feature vectors.
+struct Segment {
+    range: std::ops::Range<usize>,
+    bases: Vec<ClusterBasis>,
+    features: Vec<Vec<i32>>,
+}
+
+/// A decoded stream whose frames are not made yet: all of [`Decoded`] but the positions, and
+/// what makes them, so that a caller can have them a window of frames at a time
+/// ([`Parts::for_each_window`]) instead of all at once (the encoder scores its deblocking so).
+pub struct Parts {
+    /// With empty `animation.positions`.
+    pub decoded: Decoded,
+    segments: Vec<Segment>,
+    members: Vec<Vec<usize>>,
+    steps: Vec<f64>,
+    targets: super::Targets,
+}
+
+impl Parts {
+    /// All frames at once: what [`decode`] gives.
+    pub fn into_decoded(self) -> Decoded {
+        let Parts { mut decoded, segments, members, steps, targets } = self;
+        let v = decoded.animation.vertex_count;
+        let mut positions = vec![0f32; v * decoded.animation.frame_count * 3];
+        let mut scratch = Vec::new();
+        for s in &segments {
+            super::reconstruct(&s.bases, &members, &s.features, &steps, s.range.clone(), v, &targets, &mut positions, &mut scratch);
+        }
+        decoded.animation.positions = positions;
+        decoded
+    }
+
+    /// Makes the frames in order, `window_frames` at a time, and hands each window (`range`,
+    /// its frames V × 3 floats each, the caller's to change) to `visit`: the same values as
+    /// [`decode`] gives (each value is summed alike whatever the window).
+    pub fn for_each_window<E>(&self, window_frames: usize, mut visit: impl FnMut(std::ops::Range<usize>, &mut [f32]) -> Result<(), E>) -> Result<(), E> {
+        let v = self.decoded.animation.vertex_count;
+        let mut buffer = Vec::new();
+        let mut scratch = Vec::new();
+        for s in &self.segments {
+            for start in s.range.clone().step_by(window_frames.max(1)) {
+                let window = start..(start + window_frames.max(1)).min(s.range.end);
+                buffer.resize(window.len() * 3 * v, 0.0);
+                super::reconstruct_window(&s.bases, &self.members, &s.features, &self.steps, s.range.clone(), window.clone(), v, &self.targets, &mut buffer, &mut scratch);
+                visit(window, &mut buffer)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The decoding of everything but the frames (see [`Parts`]), with the time of each stage.
+pub fn decode_parts(bytes: &[u8], limits: &Limits) -> Result<(Parts, DecodeTimes), CodecError> {
     let mut times_of = DecodeTimes::default();
     let mut clock = Instant::now();
     let mut lap = |slot: &mut f64| {
@@ -170,7 +231,6 @@ pub fn decode_timed(bytes: &[u8], limits: &Limits) -> Result<(Decoded, DecodeTim
     }
     drop(fill_at);
     let targets = super::Targets { offsets: count, list };
-    let mut positions = vec![0f32; v * f * 3];
     let mut members: Vec<Vec<usize>> = vec![Vec::new(); k];
     for kk in 0..coded {
         if !matches!(conn.predictors[kk], Predictor::CopyOf(_)) {
@@ -178,8 +238,8 @@ pub fn decode_timed(bytes: &[u8], limits: &Limits) -> Result<(Decoded, DecodeTim
         }
     }
     let parallelograms = features::parallelograms(coded, &conn.triangles);
-    let mut blocks = Vec::new();
     lap(&mut times_of.labels);
+    let mut decoded_segments = Vec::new();
     for range in segments(f, header.segment_frames as usize) {
         let dim = 3 * range.len();
         let mut bases: Vec<ClusterBasis> = Vec::with_capacity(k);
@@ -201,9 +261,14 @@ pub fn decode_timed(bytes: &[u8], limits: &Limits) -> Result<(Decoded, DecodeTim
                 ));
             }
         }
+        let features = std::mem::take(&mut geometry.features);
+        drop(geometry);
+        // The projectors serve the cross-cluster predictions only, which are done.
+        for b in &mut bases {
+            b.projector = nalgebra::DMatrix::zeros(0, 0);
+        }
         lap(&mut times_of.entropy);
-        super::reconstruct(&bases, &members, &geometry.features, &steps, range.clone(), v, &targets, &mut positions, &mut blocks);
-        lap(&mut times_of.reconstruction);
+        decoded_segments.push(Segment { range, bases, features });
     }
     if basis_dec.overrun() {
         return Err(CodecError::corrupt("BASE", basis_section.offset, "basis data ends early"));
@@ -229,7 +294,7 @@ pub fn decode_timed(bytes: &[u8], limits: &Limits) -> Result<(Decoded, DecodeTim
         animation: Animation {
             vertex_count: v,
             frame_count: f,
-            positions,
+            positions: Vec::new(),
             triangles,
             times,
             source: Source { layout: "coddyac stream".into(), ..Source::default() },
@@ -239,5 +304,38 @@ pub fn decode_timed(bytes: &[u8], limits: &Limits) -> Result<(Decoded, DecodeTim
         welded_triangles,
         signalling,
     };
-    Ok((decoded, times_of))
+    Ok((Parts { decoded, segments: decoded_segments, members, steps, targets }, times_of))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frames_made_a_window_at_a_time_are_the_decoded_frames() {
+        let anim = crate::samples::generate("bending_tube").unwrap();
+        // Two segments, so that windows end at a segment's end as well as inside one.
+        let params = crate::codec::Params { segment_frames: anim.frame_count / 2 + 3, ..Default::default() };
+        let bytes = crate::codec::encode(&anim, &params).unwrap();
+        let whole = decode(&bytes, &Limits::default()).unwrap();
+        let (parts, _) = decode_parts(&bytes, &Limits::default()).unwrap();
+        let n = 3 * anim.vertex_count;
+        for window_frames in [1, 5, 8, 32, 1000] {
+            let mut frames = Vec::new();
+            let mut next = 0;
+            parts
+                .for_each_window(window_frames, |range, window| {
+                    assert_eq!(range.start, next, "windows come in order");
+                    assert_eq!(window.len(), range.len() * n);
+                    assert!(range.len() <= window_frames);
+                    next = range.end;
+                    frames.extend_from_slice(window);
+                    window.fill(f32::NAN); // what a visitor does to a window is not kept
+                    Ok::<(), ()>(())
+                })
+                .unwrap();
+            assert!(frames == whole.animation.positions, "windows of {window_frames} frames differ from the decode");
+        }
+        assert!(parts.into_decoded().animation.positions == whole.animation.positions);
+    }
 }

@@ -83,7 +83,7 @@ pub fn encode_recorded(anim: &Animation, params: &Params) -> Result<(Encoded, Se
     check_params(params)?;
     let prepared = prepare_with(anim, true)?;
     let analysis = prepared.analyse(params);
-    let (encoded, _, coded) = analysis.finish_inner(params, None)?;
+    let (encoded, _, coded) = analysis.finish_inner(params, None, false)?;
     let mut out = Vec::new();
     out.extend(prepared.connectivity_recording.clone().map(|r| ("connectivity", r)));
     out.extend(analysis.label_recording.clone().map(|r| ("labels", r)));
@@ -286,7 +286,7 @@ impl Analysis<'_, '_> {
     /// Quantises and codes everything with `params`' PCA error and bits: the same bytes as
     /// [`encode`] with `params` (which [`Analysis::serves`] must accept).
     pub fn finish(&self, params: &Params) -> Result<Encoded, CodecError> {
-        self.finish_decoded(params, None).map(|(e, _)| e)
+        self.finish_inner(params, None, false).map(|(e, _, _)| e)
     }
 
     /// [`Analysis::finish`] with the animation's STED context when the caller has one (it is
@@ -298,7 +298,7 @@ impl Analysis<'_, '_> {
         params: &Params,
         sted_context: Option<&crate::metrics::StedContext>,
     ) -> Result<(Encoded, Option<super::Decoded>), CodecError> {
-        self.finish_inner(params, sted_context).map(|(e, d, _)| (e, d))
+        self.finish_inner(params, sted_context, true).map(|(e, d, _)| (e, d))
     }
 
     #[allow(clippy::type_complexity)]
@@ -306,6 +306,7 @@ impl Analysis<'_, '_> {
         &self,
         params: &Params,
         sted_context: Option<&crate::metrics::StedContext>,
+        want_decoded: bool,
     ) -> Result<(Encoded, Option<super::Decoded>, [Option<(&'static str, Recording)>; 2]), CodecError> {
         check_params(params)?;
         if !self.serves(params) {
@@ -410,7 +411,7 @@ impl Analysis<'_, '_> {
         let mut own_decoded = None;
         if params.signal_deblocking {
             // Score deblocking on exactly what the decoder will see.
-            let decoded = super::decoder::decode(&bytes, &super::Limits::default())?;
+            let (parts, _) = super::decoder::decode_parts(&bytes, &super::Limits::default())?;
             let own;
             let ctx = match sted_context {
                 Some(c) => Some(c),
@@ -423,7 +424,7 @@ impl Analysis<'_, '_> {
                 // DBLK stores the threshold as f32: score with the value the decoder will read.
                 let mut dp = crate::deblock::DeblockParams::default();
                 dp.threshold = dp.threshold as f32 as f64;
-                let flags = super::signal::choose_flags(anim, &decoded, &dp, ctx)
+                let flags = super::signal::choose_flags(anim, &parts, &dp, ctx)
                     .map_err(|e| CodecError::invalid_input(format!("deblocking: {e}")))?;
                 let section = super::signal::write_section(&super::Signalling { params: dp, flags: flags.clone() });
                 sections.deblock = section.len();
@@ -433,9 +434,11 @@ impl Analysis<'_, '_> {
                 bytes.extend_from_slice(&(section.len() as u32).to_le_bytes());
                 bytes.extend_from_slice(&section);
                 deblock_flags = Some(flags.clone());
-                let mut decoded = decoded;
-                decoded.signalling = Some(super::Signalling { params: dp, flags });
-                own_decoded = Some(decoded);
+                if want_decoded {
+                    let mut decoded = parts.into_decoded();
+                    decoded.signalling = Some(super::Signalling { params: dp, flags });
+                    own_decoded = Some(decoded);
+                }
             }
         }
         let report = EncodeReport {

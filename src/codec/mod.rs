@@ -131,6 +131,14 @@ pub fn decode(bytes: &[u8]) -> Result<Decoded, CodecError> {
     decoder::decode(bytes, &Limits::default())
 }
 
+/// Decodes everything of a stream but its frames, which [`Parts::for_each_window`] then makes
+/// a window at a time (default limits): for callers that need not hold all decoded frames.
+pub(crate) fn decode_parts(bytes: &[u8]) -> Result<Parts, CodecError> {
+    decoder::decode_parts(bytes, &Limits::default()).map(|(p, _)| p)
+}
+
+pub(crate) use decoder::Parts;
+
 /// Decodes a stream with the default limits and reports the time of each stage.
 pub fn decode_timed(bytes: &[u8]) -> Result<(Decoded, DecodeTimes), CodecError> {
     decoder::decode_timed(bytes, &Limits::default())
@@ -210,6 +218,37 @@ pub(crate) fn reconstruct(
     out: &mut [f32],
     scratch: &mut Vec<Vec<f32>>,
 ) {
+    let frame_len = 3 * v;
+    // A window of frames at a time, so that the per-cluster blocks hold a window of every
+    // trajectory rather than all of it (memory: the output plus a window). Each output
+    // value is still mean + Σ_j c_j e_j summed over j in order: the same bits.
+    for window in reconstruct_windows(range.clone()) {
+        let dst = &mut out[window.start * frame_len..window.end * frame_len];
+        reconstruct_window(bases, members, features, steps, range.clone(), window, v, targets, dst, scratch);
+    }
+}
+
+/// The windows [`reconstruct`] works in over a segment's frames `range`.
+pub(crate) fn reconstruct_windows(range: Range<usize>) -> impl Iterator<Item = Range<usize>> {
+    let end = range.end;
+    range.step_by(RECONSTRUCT_WINDOW).map(move |w| w..(w + RECONSTRUCT_WINDOW).min(end))
+}
+
+/// [`reconstruct`] of the frames `window` (within the segment's `range`) into `out`, which
+/// holds just those frames.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn reconstruct_window(
+    bases: &[ClusterBasis],
+    members: &[Vec<usize>],
+    features: &[Vec<i32>],
+    steps: &[f64],
+    range: Range<usize>,
+    window: Range<usize>,
+    v: usize,
+    targets: &Targets,
+    out: &mut [f32],
+    scratch: &mut Vec<Vec<f32>>,
+) {
     use rayon::prelude::*;
     // The per-cluster blocks are kept from window to window and segment to segment (the
     // caller's `scratch`): freed and allocated anew, each block was mapped and page-faulted
@@ -217,11 +256,8 @@ pub(crate) fn reconstruct(
     scratch.resize_with(bases.len(), Vec::new);
     let dim = 3 * range.len();
     let frame_len = 3 * v;
-    // A window of frames at a time, so that the per-cluster blocks hold a window of every
-    // trajectory rather than all of it (memory: the output plus a window). Each output
-    // value is still mean + Σ_j c_j e_j summed over j in order: the same bits.
-    for window in range.clone().step_by(RECONSTRUCT_WINDOW) {
-        let wr = window..(window + RECONSTRUCT_WINDOW).min(range.end);
+    {
+        let wr = window;
         let o = 3 * (wr.start - range.start);
         let dl = 3 * wr.len();
         // Per cluster the members' trajectories over the window, vertex-major, as f32.
@@ -275,7 +311,7 @@ pub(crate) fn reconstruct(
         let blocks = &*scratch;
         // Scatter to the input layout, a tile of frames per task (each task reads a short
         // contiguous run of every trajectory and writes whole frames).
-        out[wr.start * frame_len..wr.end * frame_len].par_chunks_mut(FRAME_TILE * frame_len).enumerate().for_each(|(tile, dst)| {
+        out[..wr.len() * frame_len].par_chunks_mut(FRAME_TILE * frame_len).enumerate().for_each(|(tile, dst)| {
             let s0 = tile * FRAME_TILE;
             let frames = dst.len() / frame_len;
             for (t, m) in blocks.iter().zip(members) {

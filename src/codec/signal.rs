@@ -73,12 +73,44 @@ pub fn default_mode(d: &Decoded) -> DeblockMode {
 /// stream leaves the frames as they are.
 pub fn deblock_decoded(d: &mut Decoded, mode: DeblockMode, paper: &DeblockParams) -> Result<(), DeblockError> {
     use rayon::prelude::*;
-    let deblocker = FrameDeblocker::new(d, mode, paper)?;
+    let deblocker = FrameDeblocker::new(d, &d.animation, mode, paper)?;
     if deblocker.is_identity() {
         return Ok(());
     }
     let n = d.animation.vertex_count * 3;
     d.animation.positions.par_chunks_mut(n.max(1)).enumerate().try_for_each(|(f, frame)| deblocker.apply(f, frame))
+}
+
+/// Frames that come a window at a time, in order: the decoded frames of a stream, whole
+/// ([`Animation`]) or made as they are asked for ([`super::Parts`]).
+pub trait DecodedFrames {
+    /// Hands `visit` each window of frames (`range`, V × 3 floats per frame) in order; what
+    /// `visit` changes in them is not kept.
+    fn for_each_window<E>(&self, visit: impl FnMut(std::ops::Range<usize>, &mut [f32]) -> Result<(), E>) -> Result<(), E>;
+}
+
+/// Frames per window when decoded frames are made or copied a window at a time: enough for
+/// both cores, few enough that a window is a small part of any clip's frames.
+pub const WINDOW_FRAMES: usize = 8;
+
+impl DecodedFrames for Animation {
+    fn for_each_window<E>(&self, mut visit: impl FnMut(std::ops::Range<usize>, &mut [f32]) -> Result<(), E>) -> Result<(), E> {
+        let n = 3 * self.vertex_count;
+        let mut buffer = Vec::new();
+        for start in (0..self.frame_count).step_by(WINDOW_FRAMES) {
+            let range = start..(start + WINDOW_FRAMES).min(self.frame_count);
+            buffer.clear();
+            buffer.extend_from_slice(&self.positions[range.start * n..range.end * n]);
+            visit(range, &mut buffer)?;
+        }
+        Ok(())
+    }
+}
+
+impl DecodedFrames for super::Parts {
+    fn for_each_window<E>(&self, visit: impl FnMut(std::ops::Range<usize>, &mut [f32]) -> Result<(), E>) -> Result<(), E> {
+        super::Parts::for_each_window(self, WINDOW_FRAMES, visit)
+    }
 }
 
 /// The deblocking of one decoded stream in one mode, one frame at a time: what
@@ -102,8 +134,9 @@ enum DeblockerKind {
 }
 
 impl FrameDeblocker {
-    /// Prepares the deblocking of `d` in `mode` (reads the frames for `Smoothed` only).
-    pub fn new(d: &Decoded, mode: DeblockMode, paper: &DeblockParams) -> Result<FrameDeblocker, DeblockError> {
+    /// Prepares the deblocking of `d` (whose frames `frames` gives; `d`'s own positions are
+    /// not read) in `mode`; reads the frames for `Smoothed` only.
+    pub fn new(d: &Decoded, frames: &impl DecodedFrames, mode: DeblockMode, paper: &DeblockParams) -> Result<FrameDeblocker, DeblockError> {
         let identity = FrameDeblocker { kind: DeblockerKind::Identity, representative: Vec::new(), welded_of: Vec::new(), unwelded: true };
         let (params, flags) = match (mode, &d.signalling) {
             (DeblockMode::Off, _) | (DeblockMode::Signalled, None) => return Ok(identity),
@@ -130,8 +163,23 @@ impl FrameDeblocker {
         } else {
             // The smoothing averages cluster transforms across frames: they are computed from
             // all frames first (each welded as it is read), then applied frame by frame.
-            let frame = |f: usize| out.welded(d.animation.frame(f));
-            let (_, nets) = deblock::smoothed_transforms(&topo, fc, &frame, &params, SMOOTHING_WINDOW, flags.as_deref())?;
+            use rayon::prelude::*;
+            let on = |f: usize| flags.as_ref().is_none_or(|e| e[f]);
+            let n = 3 * d.animation.vertex_count;
+            let mut per_frame = Vec::with_capacity(fc);
+            frames.for_each_window(|range, window| {
+                let c: Vec<deblock::FrameCorrections> = range
+                    .into_par_iter()
+                    .zip(window.par_chunks(n.max(1)))
+                    .map(|(f, frame)| deblock::frame_corrections(&topo, &out.welded(frame), &params, on(f)))
+                    .collect::<Result<_, _>>()?;
+                per_frame.extend(c);
+                Ok::<(), DeblockError>(())
+            })?;
+            if per_frame.len() != fc {
+                return Err(DeblockError::FlagCount { found: per_frame.len(), expected: fc });
+            }
+            let nets = deblock::smooth_corrections(&per_frame, SMOOTHING_WINDOW, flags.as_deref());
             DeblockerKind::Smoothed { topo, nets }
         };
         Ok(out)
@@ -199,38 +247,45 @@ fn squared_error(original: &[f32], frame: &[f32]) -> f64 {
     original.iter().zip(frame).map(|(&o, &x)| (o as f64 - x as f64).powi(2)).sum()
 }
 
-/// Encoder side: flags the frames of `d` (the encoder's own decoded stream) whose spatial
-/// STED against `original` falls when deblocked, while their squared error grows by at
-/// most [`MAX_ERROR_GROWTH`].
-pub fn choose_flags(original: &Animation, d: &Decoded, params: &DeblockParams, ctx: &StedContext) -> Result<Vec<bool>, DeblockError> {
+/// Encoder side: flags the frames of its own decoded stream (`parts`, made a window at a time)
+/// whose spatial STED against `original` falls when deblocked, while their squared error grows
+/// by at most [`MAX_ERROR_GROWTH`].
+pub(crate) fn choose_flags(original: &Animation, parts: &super::decoder::Parts, params: &DeblockParams, ctx: &StedContext) -> Result<Vec<bool>, DeblockError> {
     use rayon::prelude::*;
+    let d = &parts.decoded;
     let w = welded(d);
     let vw = w.representative.len();
     let topo = DeblockTopology::new(vw, &d.welded_triangles, &w.labels)?;
     let v = original.vertex_count;
-    // Each frame is welded as it is scored (not all frames copied at once: that was the size
-    // of the frames again at the encoder's peak).
-    (0..d.animation.frame_count)
-        .into_par_iter()
-        .map(|f| {
-            let decoded = d.animation.frame(f);
-            let mut welded = Vec::with_capacity(3 * vw);
-            for &i in &w.representative {
-                welded.extend_from_slice(&decoded[3 * i..3 * i + 3]);
-            }
-            let mut candidate = welded.clone();
-            let report = deblock::deblock_frame(&topo, &mut candidate, params)?;
-            if report.moves.is_empty() {
-                return Ok(false);
-            }
-            let (mut before, mut after) = (vec![0f32; v * 3], vec![0f32; v * 3]);
-            unweld_frame(&welded, &d.welded_of, &mut before);
-            unweld_frame(&candidate, &d.welded_of, &mut after);
-            let o = original.frame(f);
-            let kept = squared_error(o, &after) <= (1.0 + MAX_ERROR_GROWTH) * squared_error(o, &before);
-            Ok(kept && ctx.spatial_frame_sum(f, &after) < ctx.spatial_frame_sum(f, &before))
-        })
-        .collect()
+    let mut flags = Vec::with_capacity(d.animation.frame_count);
+    // A window of decoded frames at a time (not all frames beside the original: that was
+    // their size again at the encoder's peak), each frame welded as it is scored.
+    DecodedFrames::for_each_window(parts, |range, frames| {
+        let window: Vec<bool> = range
+            .into_par_iter()
+            .zip(frames.par_chunks(3 * v.max(1)))
+            .map(|(f, decoded): (usize, &[f32])| {
+                let mut welded = Vec::with_capacity(3 * vw);
+                for &i in &w.representative {
+                    welded.extend_from_slice(&decoded[3 * i..3 * i + 3]);
+                }
+                let mut candidate = welded.clone();
+                let report = deblock::deblock_frame(&topo, &mut candidate, params)?;
+                if report.moves.is_empty() {
+                    return Ok(false);
+                }
+                let (mut before, mut after) = (vec![0f32; v * 3], vec![0f32; v * 3]);
+                unweld_frame(&welded, &d.welded_of, &mut before);
+                unweld_frame(&candidate, &d.welded_of, &mut after);
+                let o = original.frame(f);
+                let kept = squared_error(o, &after) <= (1.0 + MAX_ERROR_GROWTH) * squared_error(o, &before);
+                Ok(kept && ctx.spatial_frame_sum(f, &after) < ctx.spatial_frame_sum(f, &before))
+            })
+            .collect::<Result<_, DeblockError>>()?;
+        flags.extend(window);
+        Ok(())
+    })?;
+    Ok(flags)
 }
 
 const RULE_PROSE: u8 = 0;
@@ -290,10 +345,14 @@ mod tests {
     use super::*;
 
     /// A decoded stream of the cloth sample, coarse enough that its clusters leave cracks.
-    fn decoded_cloth() -> Decoded {
+    fn cloth_stream() -> Vec<u8> {
         let anim = crate::samples::generate("waving_cloth").unwrap();
         let params = crate::codec::Params { clusters: 6, feature_bits: 7, basis_bits: 7, pca_error: 0.05, ..Default::default() };
-        crate::codec::decode(&crate::codec::encode(&anim, &params).unwrap()).unwrap()
+        crate::codec::encode(&anim, &params).unwrap()
+    }
+
+    fn decoded_cloth() -> Decoded {
+        crate::codec::decode(&cloth_stream()).unwrap()
     }
 
     #[test]
@@ -309,13 +368,19 @@ mod tests {
         };
         let mut whole = d.animation.positions.clone();
         deblock::deblock_frames_smoothed(&topo, &mut whole, d.animation.vertex_count, &params, SMOOTHING_WINDOW, flags).unwrap();
-        let deblocker = FrameDeblocker::new(&d, DeblockMode::Smoothed, &DeblockParams::default()).unwrap();
+        let deblocker = FrameDeblocker::new(&d, &d.animation, DeblockMode::Smoothed, &DeblockParams::default()).unwrap();
+        // The same from frames made a window at a time.
+        let parts = crate::codec::decode_parts(&cloth_stream()).unwrap();
+        let from_parts = FrameDeblocker::new(&parts.decoded, &parts, DeblockMode::Smoothed, &DeblockParams::default()).unwrap();
         let mut moved = 0;
         for f in 0..d.animation.frame_count {
             let mut frame = d.animation.frame(f).to_vec();
+            let mut again = frame.clone();
             deblocker.apply(f, &mut frame).unwrap();
+            from_parts.apply(f, &mut again).unwrap();
             let n = frame.len();
             assert!(frame == whole[f * n..(f + 1) * n], "frame {f} differs");
+            assert!(frame == again, "frame {f} differs when the frames come a window at a time");
             moved += (frame != d.animation.frame(f)) as usize;
         }
         assert!(moved > 0, "the smoothing moved nothing: the test shows nothing");
@@ -327,8 +392,8 @@ mod tests {
         let params = DeblockParams::default();
         let w = welded(&d);
         let topo = DeblockTopology::new(w.representative.len(), &d.welded_triangles, &w.labels).unwrap();
-        let paper = FrameDeblocker::new(&d, DeblockMode::Paper, &params).unwrap();
-        let off = FrameDeblocker::new(&d, DeblockMode::Off, &params).unwrap();
+        let paper = FrameDeblocker::new(&d, &d.animation, DeblockMode::Paper, &params).unwrap();
+        let off = FrameDeblocker::new(&d, &d.animation, DeblockMode::Off, &params).unwrap();
         assert!(off.is_identity() && !paper.is_identity());
         for f in 0..d.animation.frame_count {
             let mut expected = d.animation.frame(f).to_vec();

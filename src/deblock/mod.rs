@@ -23,7 +23,7 @@ mod topology;
 use rayon::prelude::*;
 
 pub use rigid::{fit_rigid, RigidTransform, SINGULAR_TOLERANCE};
-pub use smooth::{apply_smoothed, deblock_frames_smoothed, smoothed_transforms, wobble};
+pub use smooth::{apply_smoothed, deblock_frames_smoothed, frame_corrections, smooth_corrections, wobble, FrameCorrections};
 pub use topology::DeblockTopology;
 
 /// Errors of the deblocking: shapes that do not fit together.

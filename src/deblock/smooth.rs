@@ -49,92 +49,84 @@ pub fn deblock_frames_smoothed(
     enabled: Option<&[bool]>,
 ) -> Result<Vec<FrameReport>, DeblockError> {
     let fc = frame_count_of(topo, frames, vertex_count)?;
-    let stride = 3 * vertex_count;
-    let (reports, nets) = {
-        let frames: &[f32] = frames;
-        smoothed_transforms(topo, fc, &|f| std::borrow::Cow::Borrowed(&frames[f * stride..(f + 1) * stride]), params, window, enabled)?
-    };
-    if fc > 0 {
-        frames.par_chunks_mut(stride).zip(&nets).for_each(|(frame, nets)| apply_smoothed(topo, frame, nets));
-    }
-    Ok(reports)
-}
-
-/// Each cluster's smoothed net transform in each frame (`None`: left as decoded), and the raw
-/// per-frame reports, of the `frame_count` frames that `frame` gives (V × 3 floats each, V of
-/// `topo`): the first half of [`deblock_frames_smoothed`], which reads the frames only, so
-/// that a caller can then apply them one frame at a time ([`apply_smoothed`]).
-pub fn smoothed_transforms<'f>(
-    topo: &DeblockTopology,
-    frame_count: usize,
-    frame: &(dyn Fn(usize) -> std::borrow::Cow<'f, [f32]> + Sync),
-    params: &DeblockParams,
-    window: usize,
-    enabled: Option<&[bool]>,
-) -> Result<(Vec<FrameReport>, Vec<Vec<Option<RigidTransform>>>), DeblockError> {
-    let fc = frame_count;
     check_flags(enabled, fc)?;
     if fc == 0 {
-        return Ok((Vec::new(), Vec::new()));
+        return Ok(Vec::new());
     }
+    let stride = 3 * vertex_count;
     let on = |f: usize| enabled.map_or(true, |e| e[f]);
-    let kc = topo.cluster_count();
+    let per_frame: Vec<FrameCorrections> =
+        frames.par_chunks(stride).enumerate().map(|(f, frame)| frame_corrections(topo, frame, params, on(f))).collect::<Result<_, _>>()?;
+    let nets = smooth_corrections(&per_frame, window, enabled);
+    frames.par_chunks_mut(stride).zip(&nets).for_each(|(frame, nets)| apply_smoothed(topo, frame, nets));
+    Ok(per_frame.into_iter().map(|p| p.report).collect())
+}
+
+/// One frame's raw deblocking report, each cluster's correction and decoded centroid: what
+/// the smoothing averages (see [`smooth_corrections`]).
+pub struct FrameCorrections {
+    pub report: FrameReport,
+    corrections: Vec<Correction>,
+    centroids: Vec<Vector3<f64>>,
+}
+
+/// The corrections of one frame (V × 3 floats, V of `topo`); a frame whose flag is off
+/// (`on` false) counts as identity corrections.
+pub fn frame_corrections(topo: &DeblockTopology, frame: &[f32], params: &DeblockParams, on: bool) -> Result<FrameCorrections, DeblockError> {
     let identity = Correction { q: UnitQuaternion::identity(), u: Vector3::zeros(), moved: false };
-
-    // Per frame: the raw report, each cluster's correction and decoded centroid.
-    type PerFrame = (FrameReport, Vec<Correction>, Vec<Vector3<f64>>);
-    let per_frame: Vec<PerFrame> = (0..fc)
-        .into_par_iter()
-        .map(|f| {
-            let frame = frame(f);
-            let frame: &[f32] = &frame;
-            if frame.len() != 3 * topo.vertex_count() {
-                return Err(DeblockError::PositionCount { found: frame.len(), expected: 3 * topo.vertex_count() });
+    if frame.len() != 3 * topo.vertex_count() {
+        return Err(DeblockError::PositionCount { found: frame.len(), expected: 3 * topo.vertex_count() });
+    }
+    let centroids: Vec<Vector3<f64>> = topo.clusters.iter().map(|ct| centroid(&ct.vertices, frame)).collect();
+    if !on {
+        return Ok(FrameCorrections { report: FrameReport::default(), corrections: vec![identity; topo.cluster_count()], centroids });
+    }
+    let (nets, report) = cluster_transforms(topo, frame, params)?;
+    let corrections = nets
+        .iter()
+        .zip(&centroids)
+        .map(|(n, c)| {
+            if n.is_identity() {
+                return identity;
             }
-            let cents: Vec<Vector3<f64>> = topo.clusters.iter().map(|ct| centroid(&ct.vertices, frame)).collect();
-            if !on(f) {
-                return Ok((FrameReport::default(), vec![identity; kc], cents));
-            }
-            let (nets, report) = cluster_transforms(topo, frame, params)?;
-            let corr = nets
-                .iter()
-                .zip(&cents)
-                .map(|(n, c)| {
-                    if n.is_identity() {
-                        return identity;
-                    }
-                    let moved_c = Vector3::from(n.apply((*c).into()));
-                    Correction { q: n.quaternion(), u: moved_c - c, moved: true }
-                })
-                .collect();
-            Ok((report, corr, cents))
+            let moved_c = Vector3::from(n.apply((*c).into()));
+            Correction { q: n.quaternion(), u: moved_c - c, moved: true }
         })
-        .collect::<Result<_, DeblockError>>()?;
+        .collect();
+    Ok(FrameCorrections { report, corrections, centroids })
+}
 
-    let smoothed: Vec<Vec<Option<RigidTransform>>> = (0..fc)
+/// Each cluster's smoothed net transform in each frame (`None`: left as decoded) from every
+/// frame's corrections, in frame order: the second half of [`deblock_frames_smoothed`], so
+/// that a caller that has the frames a window at a time can then apply them frame by frame
+/// ([`apply_smoothed`]).
+pub fn smooth_corrections(per_frame: &[FrameCorrections], window: usize, enabled: Option<&[bool]>) -> Vec<Vec<Option<RigidTransform>>> {
+    let fc = per_frame.len();
+    let on = |f: usize| enabled.map_or(true, |e| e[f]);
+    (0..fc)
         .into_par_iter()
         .map(|f| {
-            (0..kc)
+            (0..per_frame[f].corrections.len())
                 .map(|k| {
                     if !on(f) {
                         return None;
                     }
                     let range = f.saturating_sub(window)..=(f + window).min(fc - 1);
-                    if !range.clone().any(|g| per_frame[g].1[k].moved) {
+                    if !range.clone().any(|g| per_frame[g].corrections[k].moved) {
                         return None;
                     }
-                    let reference = per_frame[f].1[k].q.into_inner();
+                    let reference = per_frame[f].corrections[k].q.into_inner();
                     let (mut qs, mut us) = (Quaternion::new(0.0, 0.0, 0.0, 0.0), Vector3::zeros());
                     let n = range.clone().count() as f64;
                     for g in range {
-                        let c = &per_frame[g].1[k];
+                        let c = &per_frame[g].corrections[k];
                         let q = c.q.into_inner();
                         qs += if q.dot(&reference) < 0.0 { -q } else { q };
                         us += c.u;
                     }
                     let q = UnitQuaternion::new_normalize(qs);
                     let u = us / n;
-                    let c = per_frame[f].2[k];
+                    let c = per_frame[f].centroids[k];
                     // x ↦ R̄ (x − c) + c + ū
                     let r = RigidTransform::from_quaternion(&q, [0.0; 3]);
                     let rc = Vector3::from(r.apply(c.into()));
@@ -142,8 +134,7 @@ pub fn smoothed_transforms<'f>(
                 })
                 .collect()
         })
-        .collect();
-    Ok((per_frame.into_iter().map(|p| p.0).collect(), smoothed))
+        .collect()
 }
 
 /// Applies one frame's smoothed cluster transforms (from [`smoothed_transforms`]) in place.

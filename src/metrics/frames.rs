@@ -4,7 +4,7 @@
 //! and their reduction in frame order are those of [`super::kg`], [`super::StedContext::sted`]
 //! and [`super::vertex_error`], so the figures are the same bits.
 
-use super::{check_pair, kg, vertex_error, MetricsError, Sted, StedContext, VertexError};
+use super::{check_shape, kg, vertex_error, MetricsError, Sted, StedContext, VertexError};
 use crate::animation::Animation;
 
 /// What one decoded frame adds to the measures (computed in any order or in parallel).
@@ -37,7 +37,8 @@ impl<'c, 'a> FrameByFrame<'c, 'a> {
     /// Measures against `original` (whose STED context `ctx` is) a decoded animation with
     /// `decoded`'s vertex count, frame count and triangles (its positions are not read).
     pub fn new(original: &'a Animation, ctx: &'c StedContext<'a>, decoded: &Animation) -> Result<Self, MetricsError> {
-        check_pair(original, decoded)?;
+        original.validate().map_err(|source| MetricsError::Invalid { which: "original", source })?;
+        check_shape(original, decoded)?;
         if original.vertex_count == 0 {
             return Err(MetricsError::NoVertices);
         }

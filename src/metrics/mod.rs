@@ -68,6 +68,11 @@ fn canonical(tris: &[[u32; 3]]) -> Vec<[u32; 3]> {
 pub(crate) fn check_pair(original: &Animation, decoded: &Animation) -> Result<(), MetricsError> {
     original.validate().map_err(|source| MetricsError::Invalid { which: "original", source })?;
     decoded.validate().map_err(|source| MetricsError::Invalid { which: "decoded", source })?;
+    check_shape(original, decoded)
+}
+
+/// The V, F and triangle checks of [`check_pair`], without reading `decoded`'s positions.
+pub(crate) fn check_shape(original: &Animation, decoded: &Animation) -> Result<(), MetricsError> {
     if original.vertex_count != decoded.vertex_count {
         return Err(MetricsError::VertexCountMismatch {
             original: original.vertex_count,
