@@ -291,13 +291,13 @@ impl Analysis<'_, '_> {
 
     /// [`Analysis::finish`] with the animation's STED context when the caller has one (it is
     /// costly, and the signalling needs it on every call), also giving the decoded stream
-    /// when the encoder had to decode it anyway (to choose the deblocking flags): frames,
-    /// labels and signalling as `codec::decode` of the bytes gives them.
+    /// when the encoder had to decode it anyway (to choose the deblocking flags): labels and
+    /// signalling as `codec::decode` of the bytes gives them, the frames made on demand.
     pub(crate) fn finish_decoded(
         &self,
         params: &Params,
         sted_context: Option<&crate::metrics::StedContext>,
-    ) -> Result<(Encoded, Option<super::Decoded>), CodecError> {
+    ) -> Result<(Encoded, Option<super::Parts>), CodecError> {
         self.finish_inner(params, sted_context, true).map(|(e, d, _)| (e, d))
     }
 
@@ -307,7 +307,7 @@ impl Analysis<'_, '_> {
         params: &Params,
         sted_context: Option<&crate::metrics::StedContext>,
         want_decoded: bool,
-    ) -> Result<(Encoded, Option<super::Decoded>, [Option<(&'static str, Recording)>; 2]), CodecError> {
+    ) -> Result<(Encoded, Option<super::Parts>, [Option<(&'static str, Recording)>; 2]), CodecError> {
         check_params(params)?;
         if !self.serves(params) {
             return Err(CodecError::invalid_input("internal: the analysis was made for other clusters or segments"));
@@ -435,9 +435,9 @@ impl Analysis<'_, '_> {
                 bytes.extend_from_slice(&section);
                 deblock_flags = Some(flags.clone());
                 if want_decoded {
-                    let mut decoded = parts.into_decoded();
-                    decoded.signalling = Some(super::Signalling { params: dp, flags });
-                    own_decoded = Some(decoded);
+                    let mut parts = parts;
+                    parts.decoded.signalling = Some(super::Signalling { params: dp, flags });
+                    own_decoded = Some(parts);
                 }
             }
         }

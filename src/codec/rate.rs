@@ -14,7 +14,7 @@
 //! default way ([`super::signal::default_mode`]), against the original.
 
 use super::encoder::{prepare, Analysis, Encoded, Prepared};
-use super::{CodecError, DeblockMode, Params};
+use super::{CodecError, Params};
 use crate::animation::Animation;
 use crate::deblock::DeblockParams;
 use crate::metrics::{self, MetricsError, StedContext, StedParams};
@@ -184,17 +184,36 @@ pub struct Measured {
 /// deblocked the decoder's default way, against `anim` (the animation `analysis` was made
 /// from; `context` its STED context).
 pub fn evaluate(analysis: &Analysis, anim: &Animation, context: &StedContext, params: &Params) -> Result<(Encoded, Measured), RateError> {
-    let (encoded, decoded) = analysis.finish_decoded(params, Some(context))?;
-    let mut d = match decoded {
-        Some(d) => d,
-        None => super::decode(&encoded.bytes)?,
+    use rayon::prelude::*;
+    use super::signal::DecodedFrames;
+    let (encoded, parts) = analysis.finish_decoded(params, Some(context))?;
+    let parts = match parts {
+        Some(p) => p,
+        None => super::decode_parts(&encoded.bytes)?,
     };
-    let mode: DeblockMode = super::signal::default_mode(&d);
-    d.deblock(mode, &DeblockParams::default()).map_err(|e| CodecError::invalid_input(format!("deblocking: {e}")))?;
-    let sted = context.sted(&d.animation.positions)?.sted;
-    let kg = metrics::kg(anim, &d.animation)?;
+    // The decoded frames a window at a time, deblocked and measured as they come (not all of
+    // them held beside the input and the analyses).
+    let d = &parts.decoded;
+    let deblock_err = |e: crate::deblock::DeblockError| CodecError::invalid_input(format!("deblocking: {e}"));
+    let deblocker = super::signal::FrameDeblocker::new(d, &parts, super::signal::default_mode(d), &DeblockParams::default()).map_err(deblock_err)?;
+    let mut sums = metrics::FrameByFrame::new(anim, context, &d.animation)?;
+    let n = (3 * d.animation.vertex_count).max(1);
+    let mut prev: Option<Vec<f32>> = None;
+    DecodedFrames::for_each_window(&parts, |range, window| {
+        window.par_chunks_mut(n).zip(range.clone()).try_for_each(|(x, f)| deblocker.apply(f, x)).map_err(deblock_err)?;
+        let (shared, window) = (&sums, &*window);
+        let frame = |j: usize| &window[j * n..(j + 1) * n];
+        let terms: Vec<metrics::FrameTerms> = (0..range.len())
+            .into_par_iter()
+            .map(|j| shared.terms(range.start + j, if j == 0 { prev.as_deref() } else { Some(frame(j - 1)) }, frame(j)))
+            .collect::<Result<_, _>>()?;
+        terms.into_iter().for_each(|t| sums.add(t));
+        prev = range.len().checked_sub(1).map(|j| frame(j).to_vec());
+        Ok::<(), RateError>(())
+    })?;
+    let m = sums.finish()?;
     let bpfv = metrics::bpfv(encoded.bytes.len(), anim.vertex_count, anim.frame_count);
-    Ok((encoded, Measured { bpfv, sted, kg }))
+    Ok((encoded, Measured { bpfv, sted: m.sted.sted, kg: m.kg }))
 }
 
 /// Finds the settings that meet `options.target` best.
