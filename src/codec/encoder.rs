@@ -280,7 +280,7 @@ impl Analysis<'_, '_> {
             && self.segment_frames == params.segment_frames
             && self.max_basis == params.max_basis
             && self.edge_adaptive_steps == params.edge_adaptive_steps
-            && self.only_pca_error.is_none_or(|e| e == params.pca_error)
+            && self.only_pca_error.map_or(true, |e| e == params.pca_error)
     }
 
     /// Quantises and codes everything with `params`' PCA error and bits: the same bytes as

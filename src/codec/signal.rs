@@ -164,7 +164,7 @@ impl FrameDeblocker {
             // The smoothing averages cluster transforms across frames: they are computed from
             // all frames first (each welded as it is read), then applied frame by frame.
             use rayon::prelude::*;
-            let on = |f: usize| flags.as_ref().is_none_or(|e| e[f]);
+            let on = |f: usize| flags.as_ref().map_or(true, |e| e[f]);
             let n = 3 * d.animation.vertex_count;
             let mut per_frame = Vec::with_capacity(fc);
             frames.for_each_window(|range, window| {
