@@ -144,7 +144,7 @@ pub fn decode_staged(compressed: &[u8], name: &str) -> Result<(Vec<u8>, Vec<Anim
     let t = Instant::now();
     let mut out = doc;
     extension::fill(&mut out, &decoded)?;
-    let glb = out.to_glb()?;
+    let glb = out.into_glb()?;
     st.write = t.elapsed().as_secs_f64();
     Ok((glb, decoded.into_iter().map(|d| d.1).collect(), st))
 }

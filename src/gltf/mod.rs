@@ -317,6 +317,18 @@ impl Document {
     /// Writes the document as a GLB: one JSON chunk and one binary chunk holding all
     /// buffers, streamed from the buffers (no merged copy is made).
     pub fn write_glb(&self, w: &mut impl std::io::Write) -> Result<(), GltfError> {
+        let (head, logical, bin_len) = self.glb_head()?;
+        let io = |e: std::io::Error| self.err("", format!("cannot write: {e}"));
+        w.write_all(&head).map_err(io)?;
+        if let Some(bin_len) = bin_len {
+            self.write_merged_bytes(w, logical, bin_len).map_err(io)?;
+        }
+        Ok(())
+    }
+
+    /// Everything of the GLB before the buffers' bytes (header, JSON chunk, binary chunk
+    /// header), the buffers' logical length, and the binary chunk's length if there is one.
+    fn glb_head(&self) -> Result<(Vec<u8>, usize, Option<usize>), GltfError> {
         let (json, logical) = self.merged_json()?;
         let mut js = serde_json::to_vec(&json).map_err(|e| self.err("", format!("cannot serialise JSON: {e}")))?;
         while js.len() % 4 != 0 {
@@ -326,19 +338,18 @@ impl Document {
         let bin_len = logical.next_multiple_of(4);
         let total = 12 + 8 + js.len() + if has_bin { 8 + bin_len } else { 0 };
         let total32 = u32::try_from(total).map_err(|_| self.err("", format!("GLB would be {total} bytes, over the 4 GiB limit")))?;
-        let io = |e: std::io::Error| self.err("", format!("cannot write: {e}"));
-        w.write_all(GLB_MAGIC).map_err(io)?;
-        w.write_all(&2u32.to_le_bytes()).map_err(io)?;
-        w.write_all(&total32.to_le_bytes()).map_err(io)?;
-        w.write_all(&(js.len() as u32).to_le_bytes()).map_err(io)?;
-        w.write_all(&CHUNK_JSON.to_le_bytes()).map_err(io)?;
-        w.write_all(&js).map_err(io)?;
+        let mut head = Vec::with_capacity(12 + 8 + js.len() + 8);
+        head.extend_from_slice(GLB_MAGIC);
+        head.extend_from_slice(&2u32.to_le_bytes());
+        head.extend_from_slice(&total32.to_le_bytes());
+        head.extend_from_slice(&(js.len() as u32).to_le_bytes());
+        head.extend_from_slice(&CHUNK_JSON.to_le_bytes());
+        head.extend_from_slice(&js);
         if has_bin {
-            w.write_all(&(bin_len as u32).to_le_bytes()).map_err(io)?;
-            w.write_all(&CHUNK_BIN.to_le_bytes()).map_err(io)?;
-            self.write_merged_bytes(w, logical, bin_len).map_err(io)?;
+            head.extend_from_slice(&(bin_len as u32).to_le_bytes());
+            head.extend_from_slice(&CHUNK_BIN.to_le_bytes());
         }
-        Ok(())
+        Ok((head, logical, has_bin.then_some(bin_len)))
     }
 
     /// The document as a GLB: one JSON chunk and one binary chunk holding all buffers.
@@ -346,6 +357,25 @@ impl Document {
         let mut out = Vec::new();
         self.write_glb(&mut out)?;
         Ok(out)
+    }
+
+    /// [`Document::to_glb`], consuming the document: with one buffer the GLB is made in that
+    /// buffer's memory (its bytes moved up behind the header and JSON, memory already written)
+    /// instead of copied into fresh memory, which costs a page fault per 4 KiB (the decoder's
+    /// output: the frames' size again).
+    pub fn into_glb(mut self) -> Result<Vec<u8>, GltfError> {
+        if self.buffers.len() != 1 {
+            return self.to_glb();
+        }
+        let (head, logical, bin_len) = self.glb_head()?;
+        let Some(bin_len) = bin_len else { return self.to_glb() };
+        let mut glb = std::mem::take(&mut self.buffers[0]);
+        debug_assert_eq!(glb.len(), logical);
+        let n = glb.len();
+        glb.resize(head.len() + bin_len, 0);
+        glb.copy_within(0..n, head.len());
+        glb[..head.len()].copy_from_slice(&head);
+        Ok(glb)
     }
 
     /// The document as `.gltf` JSON with all buffers merged into one base64 data URI.
@@ -724,6 +754,18 @@ mod tests {
     fn percent_decoding() {
         assert_eq!(percent_decode("a%20b.bin"), "a b.bin");
         assert_eq!(percent_decode("100%"), "100%");
+    }
+
+    #[test]
+    fn into_glb_is_to_glb() {
+        let mut doc = Document::from_slice(br#"{"asset":{"version":"2.0"}}"#, None, "t.gltf").unwrap();
+        assert_eq!(doc.clone().into_glb().unwrap(), doc.to_glb().unwrap());
+        doc.add_buffer_view(&[1, 2, 3, 4, 5], None);
+        doc.add_buffer_view(&[6, 7, 8, 9, 10, 11], None);
+        assert_eq!(doc.clone().into_glb().unwrap(), doc.to_glb().unwrap());
+        doc.buffers.push(vec![1, 2, 3]);
+        doc.list_mut("buffers").push(json!({"byteLength": 3}));
+        assert_eq!(doc.clone().into_glb().unwrap(), doc.to_glb().unwrap());
     }
 
     #[test]
