@@ -177,32 +177,58 @@ pub fn decode_timed(bytes: &[u8], limits: &Limits) -> Result<(Decoded, DecodeTim
             members[labels[kk] as usize].push(kk);
         }
     }
-    let parallelograms = features::parallelograms(coded, &conn.triangles);
+    let segment_ranges: Vec<std::ops::Range<usize>> = segments(f, header.segment_frames as usize).collect();
+    // The bases of a segment, from their own stream (independent of the features'), so that
+    // decoding them overlaps other work on the second thread: the parallelograms for the
+    // first segment, a segment's features for the next. Errors come out in stream order
+    // (a segment's bases, then its features, then the next bases), as when decoded in turn.
+    let decode_bases = |basis_dec: &mut RangeDecoder, basis_models: &mut BasisModels, range: &std::ops::Range<usize>| {
+        use rayon::prelude::*;
+        let dim = 3 * range.len();
+        let mut quantised = Vec::with_capacity(k);
+        for _ in 0..k {
+            quantised.push(
+                basis::decode(basis_dec, basis_models, dim, dim.min(super::MAX_BASIS))
+                    .map_err(|s| CodecError::corrupt("BASE", basis_section.offset + basis_dec.position(), s))?,
+            );
+        }
+        // Dequantising (the Gram matrix and the projector: most of the bases' time) is per
+        // cluster: in parallel, in cluster order.
+        let bases: Vec<ClusterBasis> = quantised.par_iter().zip(steps.par_iter()).map(|(q, &step)| q.dequantise(step / (dim as f64).sqrt())).collect();
+        Ok::<_, CodecError>(bases)
+    };
+    let (parallelograms, first_bases) = rayon::join(
+        || features::parallelograms(coded, &conn.triangles),
+        || segment_ranges.first().map(|r| decode_bases(&mut basis_dec, &mut basis_models, r)),
+    );
+    let mut next_bases = first_bases;
     let mut blocks = Vec::new();
     lap(&mut times_of.labels);
-    for range in segments(f, header.segment_frames as usize) {
-        let dim = 3 * range.len();
-        let mut bases: Vec<ClusterBasis> = Vec::with_capacity(k);
-        for c in 0..k {
-            let q = basis::decode(&mut basis_dec, &mut basis_models, dim, dim.min(super::MAX_BASIS))
-                .map_err(|s| CodecError::corrupt("BASE", basis_section.offset + basis_dec.position(), s))?;
-            bases.push(q.dequantise(steps[c] / (dim as f64).sqrt()));
-        }
-        let mut geometry = SegmentGeometry::new(&conn.predictors, &labels, &bases, &steps, &parallelograms);
-        for kk in 0..coded {
-            geometry.decode_vertex(&mut feature_dec, &mut feature_models, kk).ok_or_else(|| {
-                CodecError::corrupt("FEAT", feature_section.offset + feature_dec.position(), format!("vertex {kk}: bad feature residual"))
-            })?;
-            if feature_dec.overrun() {
-                return Err(CodecError::new(
-                    ErrorKind::Truncated { needed: feature_section.payload.len() + 1, available: feature_section.payload.len() },
-                    "FEAT",
-                    feature_section.offset,
-                ));
+    for (si, range) in segment_ranges.iter().enumerate() {
+        // Always there (decoded with the previous segment); an error rather than a panic.
+        let bases = next_bases.take().ok_or_else(|| CodecError::corrupt("BASE", basis_section.offset, "bases missing"))??;
+        let decode_features = || {
+            let mut geometry = SegmentGeometry::new(&conn.predictors, &labels, &bases, &steps, &parallelograms);
+            for kk in 0..coded {
+                geometry.decode_vertex(&mut feature_dec, &mut feature_models, kk).ok_or_else(|| {
+                    CodecError::corrupt("FEAT", feature_section.offset + feature_dec.position(), format!("vertex {kk}: bad feature residual"))
+                })?;
+                if feature_dec.overrun() {
+                    return Err(CodecError::new(
+                        ErrorKind::Truncated { needed: feature_section.payload.len() + 1, available: feature_section.payload.len() },
+                        "FEAT",
+                        feature_section.offset,
+                    ));
+                }
             }
-        }
+            Ok(geometry.features)
+        };
+        let (features, following) =
+            rayon::join(decode_features, || segment_ranges.get(si + 1).map(|r| decode_bases(&mut basis_dec, &mut basis_models, r)));
+        let features = features?;
+        next_bases = following;
         lap(&mut times_of.entropy);
-        super::reconstruct(&bases, &members, &geometry.features, &steps, range.clone(), v, &targets, &mut positions, &mut blocks);
+        super::reconstruct(&bases, &members, &features, &steps, range.clone(), v, &targets, &mut positions, &mut blocks);
         lap(&mut times_of.reconstruction);
     }
     if basis_dec.overrun() {
