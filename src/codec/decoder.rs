@@ -194,7 +194,8 @@ pub fn decode_timed(bytes: &[u8], limits: &Limits) -> Result<(Decoded, DecodeTim
         }
         // Dequantising (the Gram matrix and the projector: most of the bases' time) is per
         // cluster: in parallel, in cluster order.
-        let bases: Vec<ClusterBasis> = quantised.par_iter().zip(steps.par_iter()).map(|(q, &step)| q.dequantise(step / (dim as f64).sqrt())).collect();
+        // (Each quantised basis is dropped once dequantised.)
+        let bases: Vec<ClusterBasis> = quantised.into_par_iter().zip(steps.par_iter()).map(|(q, &step)| q.dequantise(step / (dim as f64).sqrt())).collect();
         Ok::<_, CodecError>(bases)
     };
     let (parallelograms, first_bases) = rayon::join(
