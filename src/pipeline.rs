@@ -259,7 +259,6 @@ fn measure_variant(
     }
     let mut frame0 = Vec::new();
     let mut bounds = Vec::new();
-    let mut prev: Option<Vec<f32>> = None;
     frames.for_each_window(|range, window| {
         window.par_chunks_mut(n).zip(range.clone()).try_for_each(|(x, f)| deblocker.apply(f, x)).map_err(derr)?;
         if range.start == 0 {
@@ -271,15 +270,7 @@ fn measure_variant(
         }
         if let (Some(b), Some(sums)) = (resolve(&base, &frame0), sums.as_mut()) {
             window.par_chunks_mut(n).zip(range.clone()).for_each(|(x, k)| extension::frame_to_stored(slots, k, x, b));
-            let (shared, window) = (&*sums, &*window);
-            let frame = |j: usize| &window[j * n..(j + 1) * n];
-            let terms: Vec<metrics::FrameTerms> = (0..range.len())
-                .into_par_iter()
-                .map(|j| shared.terms(range.start + j, if j == 0 { prev.as_deref() } else { Some(frame(j - 1)) }, frame(j)))
-                .collect::<Result<_, _>>()
-                .map_err(merr)?;
-            terms.into_iter().for_each(|t| sums.add(t));
-            prev = range.len().checked_sub(1).map(|j| frame(j).to_vec());
+            sums.add_window(window).map_err(merr)?;
         }
         Ok::<(), Error>(())
     })?;

@@ -198,17 +198,9 @@ pub fn evaluate(analysis: &Analysis, anim: &Animation, context: &StedContext, pa
     let deblocker = super::signal::FrameDeblocker::new(d, &parts, super::signal::default_mode(d), &DeblockParams::default()).map_err(deblock_err)?;
     let mut sums = metrics::FrameByFrame::new(anim, context, &d.animation)?;
     let n = (3 * d.animation.vertex_count).max(1);
-    let mut prev: Option<Vec<f32>> = None;
     DecodedFrames::for_each_window(&parts, |range, window| {
-        window.par_chunks_mut(n).zip(range.clone()).try_for_each(|(x, f)| deblocker.apply(f, x)).map_err(deblock_err)?;
-        let (shared, window) = (&sums, &*window);
-        let frame = |j: usize| &window[j * n..(j + 1) * n];
-        let terms: Vec<metrics::FrameTerms> = (0..range.len())
-            .into_par_iter()
-            .map(|j| shared.terms(range.start + j, if j == 0 { prev.as_deref() } else { Some(frame(j - 1)) }, frame(j)))
-            .collect::<Result<_, _>>()?;
-        terms.into_iter().for_each(|t| sums.add(t));
-        prev = range.len().checked_sub(1).map(|j| frame(j).to_vec());
+        window.par_chunks_mut(n).zip(range).try_for_each(|(x, f)| deblocker.apply(f, x)).map_err(deblock_err)?;
+        sums.add_window(window)?;
         Ok::<(), RateError>(())
     })?;
     let m = sums.finish()?;

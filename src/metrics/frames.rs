@@ -31,6 +31,8 @@ pub struct FrameByFrame<'c, 'a> {
     kg: (f64, f64),
     sted: (f64, f64),
     vertex: (f64, f64),
+    /// The last frame [`FrameByFrame::add_window`] was given (the temporal terms need it).
+    last: Option<Vec<f32>>,
 }
 
 impl<'c, 'a> FrameByFrame<'c, 'a> {
@@ -42,7 +44,7 @@ impl<'c, 'a> FrameByFrame<'c, 'a> {
         if original.vertex_count == 0 {
             return Err(MetricsError::NoVertices);
         }
-        Ok(FrameByFrame { original, ctx, next: 0, kg: (0.0, 0.0), sted: (0.0, 0.0), vertex: (0.0, 0.0) })
+        Ok(FrameByFrame { original, ctx, next: 0, kg: (0.0, 0.0), sted: (0.0, 0.0), vertex: (0.0, 0.0), last: None })
     }
 
     /// The terms of decoded frame `f`, with decoded frame `f − 1` for `f ≥ 1`.
@@ -67,6 +69,25 @@ impl<'c, 'a> FrameByFrame<'c, 'a> {
         self.kg = (self.kg.0 + t.kg.0, self.kg.1 + t.kg.1);
         self.sted = (self.sted.0 + t.sted.0, self.sted.1 + t.sted.1);
         self.vertex = (self.vertex.0.max(t.vertex.0), self.vertex.1 + t.vertex.1);
+    }
+
+    /// Adds the next frames, `window` (V × 3 floats each), their terms computed in parallel
+    /// and added in order.
+    pub fn add_window(&mut self, window: &[f32]) -> Result<(), MetricsError> {
+        use rayon::prelude::*;
+        let n = (3 * self.original.vertex_count).max(1);
+        let count = window.len() / n;
+        let frame = |j: usize| &window[j * n..(j + 1) * n];
+        let (this, start) = (&*self, self.next);
+        let terms: Vec<FrameTerms> = (0..count)
+            .into_par_iter()
+            .map(|j| this.terms(start + j, if j == 0 { this.last.as_deref() } else { Some(frame(j - 1)) }, frame(j)))
+            .collect::<Result<_, _>>()?;
+        terms.into_iter().for_each(|t| self.add(t));
+        if count > 0 {
+            self.last = Some(frame(count - 1).to_vec());
+        }
+        Ok(())
     }
 
     /// The measures, once every frame is added.
@@ -103,6 +124,13 @@ mod tests {
             sums.add(sums.terms(f, prev, decoded.frame(f)).unwrap());
         }
         let m = sums.finish().unwrap();
+        // The same in windows of 3 frames.
+        let mut windows = FrameByFrame::new(&original, &ctx, &decoded).unwrap();
+        for w in decoded.positions.chunks(9 * original.vertex_count) {
+            windows.add_window(w).unwrap();
+        }
+        let w = windows.finish().unwrap();
+        assert_eq!((w.kg.to_bits(), w.sted.sted.to_bits(), w.vertex), (m.kg.to_bits(), m.sted.sted.to_bits(), m.vertex));
         let whole = ctx.sted(&decoded.positions).unwrap();
         assert_eq!(m.kg.to_bits(), kg(&original, &decoded).unwrap().to_bits());
         assert_eq!(m.sted.sted.to_bits(), whole.sted.to_bits());
