@@ -129,7 +129,7 @@ enum DeblockerKind {
     Identity,
     /// The paper's deblocking of each frame whose flag is on (all without flags).
     PerFrame { topo: DeblockTopology, params: DeblockParams, flags: Option<Vec<bool>> },
-    /// The smoothed cluster transforms of every frame, computed from all decoded frames at once.
+    /// The smoothed cluster transforms of every frame, computed in one pass over all decoded frames.
     Smoothed { topo: DeblockTopology, nets: Vec<Vec<Option<deblock::RigidTransform>>> },
 }
 
