@@ -87,8 +87,7 @@ impl Parts {
         let mut buffer = Vec::new();
         let mut scratch = Vec::new();
         for s in &self.segments {
-            for start in s.range.clone().step_by(window_frames.max(1)) {
-                let window = start..(start + window_frames.max(1)).min(s.range.end);
+            for window in super::windows(s.range.clone(), window_frames) {
                 buffer.resize(window.len() * 3 * v, 0.0);
                 super::reconstruct_window(&s.bases, &self.members, &s.features, &self.steps, s.range.clone(), window.clone(), v, &self.targets, &mut buffer, &mut scratch);
                 visit(window, &mut buffer)?;

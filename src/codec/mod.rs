@@ -222,16 +222,16 @@ pub(crate) fn reconstruct(
     // A window of frames at a time, so that the per-cluster blocks hold a window of every
     // trajectory rather than all of it (memory: the output plus a window). Each output
     // value is still mean + Σ_j c_j e_j summed over j in order: the same bits.
-    for window in reconstruct_windows(range.clone()) {
+    for window in windows(range.clone(), RECONSTRUCT_WINDOW) {
         let dst = &mut out[window.start * frame_len..window.end * frame_len];
         reconstruct_window(bases, members, features, steps, range.clone(), window, v, targets, dst, scratch);
     }
 }
 
-/// The windows [`reconstruct`] works in over a segment's frames `range`.
-pub(crate) fn reconstruct_windows(range: Range<usize>) -> impl Iterator<Item = Range<usize>> {
-    let end = range.end;
-    range.step_by(RECONSTRUCT_WINDOW).map(move |w| w..(w + RECONSTRUCT_WINDOW).min(end))
+/// `range` cut into consecutive windows of `frames` (at least 1), the last one shorter.
+pub(crate) fn windows(range: Range<usize>, frames: usize) -> impl Iterator<Item = Range<usize>> {
+    let (end, frames) = (range.end, frames.max(1));
+    range.step_by(frames).map(move |w| w..(w + frames).min(end))
 }
 
 /// [`reconstruct`] of the frames `window` (within the segment's `range`) into `out`, which
@@ -256,78 +256,75 @@ pub(crate) fn reconstruct_window(
     scratch.resize_with(bases.len(), Vec::new);
     let dim = 3 * range.len();
     let frame_len = 3 * v;
-    {
-        let wr = window;
-        let o = 3 * (wr.start - range.start);
-        let dl = 3 * wr.len();
-        // Per cluster the members' trajectories over the window, vertex-major, as f32.
-        scratch
-            .par_iter_mut()
-            .zip(bases.par_iter())
-            .zip(members.par_iter())
-            .zip(steps.par_iter())
-            .for_each(|(((t, b), m), &step)| {
-                let n = b.basis.ncols();
-                let basis = b.basis.as_slice();
-                // Every element is written below (each vertex's window), so no zeroing.
-                t.resize(dl * m.len(), 0.0);
-                let mut acc = vec![0f64; dl * VERTEX_BLOCK];
-                let mut coef = vec![0f64; n * VERTEX_BLOCK];
-                for (chunk, dst) in m.chunks(VERTEX_BLOCK).zip(t.chunks_mut(dl * VERTEX_BLOCK)) {
-                    let w = chunk.len();
-                    for (a, &vtx) in chunk.iter().enumerate() {
-                        acc[a * dl..(a + 1) * dl].copy_from_slice(&b.mean[o..o + dl]);
-                        for j in 0..n {
-                            coef[a * n + j] = features[vtx].get(j).map_or(0.0, |&q| q as f64 * step);
-                        }
-                    }
+    let o = 3 * (window.start - range.start);
+    let dl = 3 * window.len();
+    // Per cluster the members' trajectories over the window, vertex-major, as f32.
+    scratch
+        .par_iter_mut()
+        .zip(bases.par_iter())
+        .zip(members.par_iter())
+        .zip(steps.par_iter())
+        .for_each(|(((t, b), m), &step)| {
+            let n = b.basis.ncols();
+            let basis = b.basis.as_slice();
+            // Every element is written below (each vertex's window), so no zeroing.
+            t.resize(dl * m.len(), 0.0);
+            let mut acc = vec![0f64; dl * VERTEX_BLOCK];
+            let mut coef = vec![0f64; n * VERTEX_BLOCK];
+            for (chunk, dst) in m.chunks(VERTEX_BLOCK).zip(t.chunks_mut(dl * VERTEX_BLOCK)) {
+                let w = chunk.len();
+                for (a, &vtx) in chunk.iter().enumerate() {
+                    acc[a * dl..(a + 1) * dl].copy_from_slice(&b.mean[o..o + dl]);
                     for j in 0..n {
-                        let col = &basis[j * dim + o..j * dim + o + dl];
-                        if w == VERTEX_BLOCK {
-                            let (c0, c1, c2, c3) = (coef[j], coef[n + j], coef[2 * n + j], coef[3 * n + j]);
-                            let (a0, rest) = acc.split_at_mut(dl);
-                            let (a1, rest) = rest.split_at_mut(dl);
-                            let (a2, a3) = rest.split_at_mut(dl);
-                            for ((((e, x0), x1), x2), x3) in col.iter().zip(a0.iter_mut()).zip(a1.iter_mut()).zip(a2.iter_mut()).zip(a3.iter_mut()) {
-                                *x0 += c0 * e;
-                                *x1 += c1 * e;
-                                *x2 += c2 * e;
-                                *x3 += c3 * e;
-                            }
-                        } else {
-                            for a in 0..w {
-                                let c = coef[a * n + j];
-                                for (x, e) in acc[a * dl..(a + 1) * dl].iter_mut().zip(col) {
-                                    *x += c * e;
-                                }
-                            }
-                        }
-                    }
-                    for (d, x) in dst.iter_mut().zip(&acc[..w * dl]) {
-                        *d = *x as f32;
+                        coef[a * n + j] = features[vtx].get(j).map_or(0.0, |&q| q as f64 * step);
                     }
                 }
-            });
-        let blocks = &*scratch;
-        // Scatter to the input layout, a tile of frames per task (each task reads a short
-        // contiguous run of every trajectory and writes whole frames).
-        out[..wr.len() * frame_len].par_chunks_mut(FRAME_TILE * frame_len).enumerate().for_each(|(tile, dst)| {
-            let s0 = tile * FRAME_TILE;
-            let frames = dst.len() / frame_len;
-            for (t, m) in blocks.iter().zip(members) {
-                for (i, &kk) in m.iter().enumerate() {
-                    let src = &t[i * dl + 3 * s0..i * dl + 3 * (s0 + frames)];
-                    let (a, b) = (targets.offsets[kk] as usize, targets.offsets[kk + 1] as usize);
-                    for &inp in &targets.list[a..b] {
-                        let o = 3 * inp as usize;
-                        for s in 0..frames {
-                            dst[s * frame_len + o..s * frame_len + o + 3].copy_from_slice(&src[3 * s..3 * s + 3]);
+                for j in 0..n {
+                    let col = &basis[j * dim + o..j * dim + o + dl];
+                    if w == VERTEX_BLOCK {
+                        let (c0, c1, c2, c3) = (coef[j], coef[n + j], coef[2 * n + j], coef[3 * n + j]);
+                        let (a0, rest) = acc.split_at_mut(dl);
+                        let (a1, rest) = rest.split_at_mut(dl);
+                        let (a2, a3) = rest.split_at_mut(dl);
+                        for ((((e, x0), x1), x2), x3) in col.iter().zip(a0.iter_mut()).zip(a1.iter_mut()).zip(a2.iter_mut()).zip(a3.iter_mut()) {
+                            *x0 += c0 * e;
+                            *x1 += c1 * e;
+                            *x2 += c2 * e;
+                            *x3 += c3 * e;
+                        }
+                    } else {
+                        for a in 0..w {
+                            let c = coef[a * n + j];
+                            for (x, e) in acc[a * dl..(a + 1) * dl].iter_mut().zip(col) {
+                                *x += c * e;
+                            }
                         }
                     }
+                }
+                for (d, x) in dst.iter_mut().zip(&acc[..w * dl]) {
+                    *d = *x as f32;
                 }
             }
         });
-    }
+    let blocks = &*scratch;
+    // Scatter to the input layout, a tile of frames per task (each task reads a short
+    // contiguous run of every trajectory and writes whole frames).
+    out[..window.len() * frame_len].par_chunks_mut(FRAME_TILE * frame_len).enumerate().for_each(|(tile, dst)| {
+        let s0 = tile * FRAME_TILE;
+        let frames = dst.len() / frame_len;
+        for (t, m) in blocks.iter().zip(members) {
+            for (i, &kk) in m.iter().enumerate() {
+                let src = &t[i * dl + 3 * s0..i * dl + 3 * (s0 + frames)];
+                let (a, b) = (targets.offsets[kk] as usize, targets.offsets[kk + 1] as usize);
+                for &inp in &targets.list[a..b] {
+                    let o = 3 * inp as usize;
+                    for s in 0..frames {
+                        dst[s * frame_len + o..s * frame_len + o + 3].copy_from_slice(&src[3 * s..3 * s + 3]);
+                    }
+                }
+            }
+        }
+    });
 }
 
 #[cfg(test)]

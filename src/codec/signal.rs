@@ -97,8 +97,7 @@ impl DecodedFrames for Animation {
     fn for_each_window<E>(&self, mut visit: impl FnMut(std::ops::Range<usize>, &mut [f32]) -> Result<(), E>) -> Result<(), E> {
         let n = 3 * self.vertex_count;
         let mut buffer = Vec::new();
-        for start in (0..self.frame_count).step_by(WINDOW_FRAMES) {
-            let range = start..(start + WINDOW_FRAMES).min(self.frame_count);
+        for range in super::windows(0..self.frame_count, WINDOW_FRAMES) {
             buffer.clear();
             buffer.extend_from_slice(&self.positions[range.start * n..range.end * n]);
             visit(range, &mut buffer)?;
