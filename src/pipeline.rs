@@ -260,7 +260,7 @@ fn measure_variant(
     let mut frame0 = Vec::new();
     let mut bounds = Vec::new();
     frames.for_each_window(|range, window| {
-        window.par_chunks_mut(n).zip(range.clone()).try_for_each(|(x, f)| deblocker.apply(f, x)).map_err(derr)?;
+        deblocker.apply_window(range.start, window).map_err(derr)?;
         if range.start == 0 {
             frame0 = window[..n.min(window.len())].to_vec();
         }

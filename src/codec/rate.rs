@@ -184,7 +184,6 @@ pub struct Measured {
 /// deblocked the decoder's default way, against `anim` (the animation `analysis` was made
 /// from; `context` its STED context).
 pub fn evaluate(analysis: &Analysis, anim: &Animation, context: &StedContext, params: &Params) -> Result<(Encoded, Measured), RateError> {
-    use rayon::prelude::*;
     use super::signal::DecodedFrames;
     let (encoded, parts) = analysis.finish_decoded(params, Some(context))?;
     let parts = match parts {
@@ -197,9 +196,8 @@ pub fn evaluate(analysis: &Analysis, anim: &Animation, context: &StedContext, pa
     let deblock_err = |e: crate::deblock::DeblockError| CodecError::invalid_input(format!("deblocking: {e}"));
     let deblocker = super::signal::FrameDeblocker::new(d, &parts, super::signal::default_mode(d), &DeblockParams::default()).map_err(deblock_err)?;
     let mut sums = metrics::FrameByFrame::new(anim, context, &d.animation)?;
-    let n = (3 * d.animation.vertex_count).max(1);
     DecodedFrames::for_each_window(&parts, |range, window| {
-        window.par_chunks_mut(n).zip(range).try_for_each(|(x, f)| deblocker.apply(f, x)).map_err(deblock_err)?;
+        deblocker.apply_window(range.start, window).map_err(deblock_err)?;
         sums.add_window(window)?;
         Ok::<(), RateError>(())
     })?;

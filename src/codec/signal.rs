@@ -57,6 +57,15 @@ fn welded(d: &Decoded) -> Welded {
     Welded { representative, labels }
 }
 
+/// One frame (input layout) on the welded mesh: the position of each welded vertex's representative.
+fn weld_frame(frame: &[f32], representative: &[usize]) -> Vec<f32> {
+    let mut welded = Vec::with_capacity(3 * representative.len());
+    for &i in representative {
+        welded.extend_from_slice(&frame[3 * i..3 * i + 3]);
+    }
+    welded
+}
+
 fn unweld_frame(welded_frame: &[f32], welded_of: &[u32], out: &mut [f32]) {
     for (i, &w) in welded_of.iter().enumerate() {
         out[3 * i..3 * i + 3].copy_from_slice(&welded_frame[3 * w as usize..3 * w as usize + 3]);
@@ -72,13 +81,8 @@ pub fn default_mode(d: &Decoded) -> DeblockMode {
 /// Deblocks decoded frames in place as `mode` says. `Signalled` without flags in the
 /// stream leaves the frames as they are.
 pub fn deblock_decoded(d: &mut Decoded, mode: DeblockMode, paper: &DeblockParams) -> Result<(), DeblockError> {
-    use rayon::prelude::*;
     let deblocker = FrameDeblocker::new(d, &d.animation, mode, paper)?;
-    if deblocker.is_identity() {
-        return Ok(());
-    }
-    let n = d.animation.vertex_count * 3;
-    d.animation.positions.par_chunks_mut(n.max(1)).enumerate().try_for_each(|(f, frame)| deblocker.apply(f, frame))
+    deblocker.apply_window(0, &mut d.animation.positions)
 }
 
 /// Frames that come a window at a time, in order: the decoded frames of a stream, whole
@@ -118,6 +122,8 @@ impl DecodedFrames for super::Parts {
 /// copy of every frame beside the decoded ones).
 pub struct FrameDeblocker {
     kind: DeblockerKind,
+    /// Floats per frame (3 V of the input layout).
+    frame_len: usize,
     representative: Vec<usize>,
     welded_of: Vec<u32>,
     /// Whether every vertex is its own welded vertex (frames need no welding).
@@ -136,7 +142,8 @@ impl FrameDeblocker {
     /// Prepares the deblocking of `d` (whose frames `frames` gives; `d`'s own positions are
     /// not read) in `mode`; reads the frames for `Smoothed` only.
     pub fn new(d: &Decoded, frames: &impl DecodedFrames, mode: DeblockMode, paper: &DeblockParams) -> Result<FrameDeblocker, DeblockError> {
-        let identity = FrameDeblocker { kind: DeblockerKind::Identity, representative: Vec::new(), welded_of: Vec::new(), unwelded: true };
+        let frame_len = 3 * d.animation.vertex_count;
+        let identity = FrameDeblocker { kind: DeblockerKind::Identity, frame_len, representative: Vec::new(), welded_of: Vec::new(), unwelded: true };
         let (params, flags) = match (mode, &d.signalling) {
             (DeblockMode::Off, _) | (DeblockMode::Signalled, None) => return Ok(identity),
             (DeblockMode::Paper, _) | (DeblockMode::Smoothed, None) => (*paper, None),
@@ -156,21 +163,23 @@ impl FrameDeblocker {
         let vw = w.representative.len();
         let topo = DeblockTopology::new(vw, &d.welded_triangles, &w.labels)?;
         let unwelded = vw == d.animation.vertex_count && w.representative.iter().enumerate().all(|(i, &r)| r == i);
-        let mut out = FrameDeblocker { kind: DeblockerKind::Identity, representative: w.representative, welded_of: d.welded_of.clone(), unwelded };
-        out.kind = if mode != DeblockMode::Smoothed {
+        let representative = w.representative;
+        let kind = if mode != DeblockMode::Smoothed {
             DeblockerKind::PerFrame { topo, params, flags }
         } else {
             // The smoothing averages cluster transforms across frames: they are computed from
             // all frames first (each welded as it is read), then applied frame by frame.
             use rayon::prelude::*;
             let on = |f: usize| flags.as_ref().map_or(true, |e| e[f]);
-            let n = 3 * d.animation.vertex_count;
             let mut per_frame = Vec::with_capacity(fc);
             frames.for_each_window(|range, window| {
                 let c: Vec<deblock::FrameCorrections> = range
                     .into_par_iter()
-                    .zip(window.par_chunks(n.max(1)))
-                    .map(|(f, frame)| deblock::frame_corrections(&topo, &out.welded(frame), &params, on(f)))
+                    .zip(window.par_chunks(frame_len.max(1)))
+                    .map(|(f, frame): (usize, &[f32])| {
+                        let welded = if unwelded { std::borrow::Cow::Borrowed(frame) } else { std::borrow::Cow::Owned(weld_frame(frame, &representative)) };
+                        deblock::frame_corrections(&topo, &welded, &params, on(f))
+                    })
                     .collect::<Result<_, _>>()?;
                 per_frame.extend(c);
                 Ok::<(), DeblockError>(())
@@ -181,7 +190,7 @@ impl FrameDeblocker {
             let nets = deblock::smooth_corrections(&per_frame, SMOOTHING_WINDOW, flags.as_deref());
             DeblockerKind::Smoothed { topo, nets }
         };
-        Ok(out)
+        Ok(FrameDeblocker { kind, frame_len, representative, welded_of: d.welded_of.clone(), unwelded })
     }
 
     /// Whether no frame changes.
@@ -189,15 +198,15 @@ impl FrameDeblocker {
         matches!(self.kind, DeblockerKind::Identity)
     }
 
-    fn welded<'f>(&self, frame: &'f [f32]) -> std::borrow::Cow<'f, [f32]> {
+    /// Runs `op` on frame `frame` as the welded mesh sees it, and writes the result back.
+    fn on_welded(&self, frame: &mut [f32], op: impl FnOnce(&mut [f32]) -> Result<(), DeblockError>) -> Result<(), DeblockError> {
         if self.unwelded {
-            return std::borrow::Cow::Borrowed(frame);
+            return op(frame);
         }
-        let mut welded = Vec::with_capacity(3 * self.representative.len());
-        for &i in &self.representative {
-            welded.extend_from_slice(&frame[3 * i..3 * i + 3]);
-        }
-        std::borrow::Cow::Owned(welded)
+        let mut welded = weld_frame(frame, &self.representative);
+        op(&mut welded)?;
+        unweld_frame(&welded, &self.welded_of, frame);
+        Ok(())
     }
 
     /// Deblocks frame `f`, which `frame` holds as decoded, in place. A frame left as it is
@@ -210,29 +219,28 @@ impl FrameDeblocker {
                 if flags.as_ref().is_some_and(|e| !e[f]) {
                     return Ok(());
                 }
-                if self.unwelded {
-                    return deblock::deblock_frame(topo, frame, params).map(|_| ());
-                }
-                let mut welded = self.welded(frame).into_owned();
-                deblock::deblock_frame(topo, &mut welded, params)?;
-                unweld_frame(&welded, &self.welded_of, frame);
-                Ok(())
+                self.on_welded(frame, |x| deblock::deblock_frame(topo, x, params).map(|_| ()))
             }
             DeblockerKind::Smoothed { topo, nets } => {
                 let nets = nets.get(f).ok_or(DeblockError::FlagCount { found: nets.len(), expected: f + 1 })?;
                 if nets.iter().all(Option::is_none) {
                     return Ok(());
                 }
-                if self.unwelded {
-                    deblock::apply_smoothed(topo, frame, nets);
-                    return Ok(());
-                }
-                let mut welded = self.welded(frame).into_owned();
-                deblock::apply_smoothed(topo, &mut welded, nets);
-                unweld_frame(&welded, &self.welded_of, frame);
-                Ok(())
+                self.on_welded(frame, |x| {
+                    deblock::apply_smoothed(topo, x, nets);
+                    Ok(())
+                })
             }
         }
+    }
+
+    /// [`FrameDeblocker::apply`] to consecutive frames `first, first + 1, …` held in `frames`, in parallel.
+    pub fn apply_window(&self, first: usize, frames: &mut [f32]) -> Result<(), DeblockError> {
+        use rayon::prelude::*;
+        if self.is_identity() {
+            return Ok(());
+        }
+        frames.par_chunks_mut(self.frame_len.max(1)).enumerate().try_for_each(|(j, frame)| self.apply(first + j, frame))
     }
 }
 
@@ -264,10 +272,7 @@ pub(crate) fn choose_flags(original: &Animation, parts: &super::decoder::Parts, 
             .into_par_iter()
             .zip(frames.par_chunks(3 * v.max(1)))
             .map(|(f, decoded): (usize, &[f32])| {
-                let mut welded = Vec::with_capacity(3 * vw);
-                for &i in &w.representative {
-                    welded.extend_from_slice(&decoded[3 * i..3 * i + 3]);
-                }
+                let welded = weld_frame(decoded, &w.representative);
                 let mut candidate = welded.clone();
                 let report = deblock::deblock_frame(&topo, &mut candidate, params)?;
                 if report.moves.is_empty() {
