@@ -122,7 +122,7 @@ fn accessor_mut<'a>(doc: &'a mut Document, i: usize) -> &'a mut Map<String, Valu
 /// some f32 delta does (plain `x - b` can round off by an ulp, so the saved file would not hold
 /// the frames the encoder measured); elsewhere the nearest delta.
 fn deltas(frame: &[f32], base: &[f32]) -> Vec<f32> {
-    frame.iter().zip(base).map(|(&x, &b)| super::write::exact_delta(b, x).unwrap_or(x - b)).collect()
+    frame.iter().zip(base).map(|(&x, &b)| write::stored_delta(b, x)).collect()
 }
 
 /// The frames a decoded file holds for `frames` decoded into `slots`, when the primitive's
@@ -153,7 +153,7 @@ pub fn frame_to_stored(slots: &FrameSlots, k: usize, frame: &mut [f32], base: &[
         None => frame.copy_from_slice(base),
         Some(_) => {
             for (x, &b) in frame.iter_mut().zip(base) {
-                *x = b + super::write::exact_delta(b, *x).unwrap_or(*x - b);
+                *x = b + write::stored_delta(b, *x);
             }
         }
     }
@@ -408,7 +408,7 @@ fn put_deltas(out: &mut [u8], frame: &[f32], base: &[f32]) -> Bounds {
     let full = n / 3 * 3;
     let mut lo = [f32::INFINITY; 3];
     let mut hi = [f32::NEG_INFINITY; 3];
-    let delta = |x: f32, b: f32| write::exact_delta(b, x).unwrap_or(x - b);
+    let delta = |x: f32, b: f32| write::stored_delta(b, x);
     let mut put = |o: &mut [u8], d: &[f32]| {
         for (o, v) in o.chunks_exact_mut(12).zip(d.chunks_exact(3)) {
             for c in 0..3 {

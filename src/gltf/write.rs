@@ -97,10 +97,17 @@ fn exact_delta_search(base: f32, t: f32, d0: f32) -> Option<f32> {
     None
 }
 
+/// The delta a morph target stores for coordinate `t` against `base`: the exact one where it
+/// exists, else the plain difference (which reads back off by under an ulp of the base).
+#[inline]
+pub(crate) fn stored_delta(base: f32, t: f32) -> f32 {
+    exact_delta(base, t).unwrap_or(t - base)
+}
+
 /// Coordinates per [`exact_delta_block`].
 pub(crate) const DELTA_BLOCK: usize = 192;
 
-/// `d[i] = exact_delta(b[i], x[i]).unwrap_or(x[i] - b[i])` for a block of coordinates, without
+/// `d[i] = stored_delta(b[i], x[i])` for a block of coordinates, without
 /// branches so that the compiler vectorises it: on the decoded frames about one coordinate in six
 /// has no plain exact difference, at random, and the branch to the search mispredicted (3× the
 /// time). Each lane computes the plain difference `d0` and the four one-direction neighbours of
