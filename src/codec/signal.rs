@@ -86,7 +86,7 @@ pub fn deblock_decoded(d: &mut Decoded, mode: DeblockMode, paper: &DeblockParams
 }
 
 /// Frames that come a window at a time, in order: the decoded frames of a stream, whole
-/// ([`Animation`]) or made as they are asked for ([`super::Parts`]).
+/// ([`Animation`]) or made as they are asked for (the crate's `codec::Parts`).
 pub trait DecodedFrames {
     /// Hands `visit` each window of frames (`range`, V × 3 floats per frame) in order; what
     /// `visit` changes in them is not kept.

@@ -137,7 +137,7 @@ pub fn smooth_corrections(per_frame: &[FrameCorrections], window: usize, enabled
         .collect()
 }
 
-/// Applies one frame's smoothed cluster transforms (from [`smoothed_transforms`]) in place.
+/// Applies one frame's smoothed cluster transforms (from [`smooth_corrections`]) in place.
 pub fn apply_smoothed(topo: &DeblockTopology, frame: &mut [f32], nets: &[Option<RigidTransform>]) {
     for (k, net) in nets.iter().enumerate() {
         let Some(net) = net else { continue };

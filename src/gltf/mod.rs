@@ -206,9 +206,8 @@ impl Document {
         Document::with_buffers(json, bin, glb, base_dir, name)
     }
 
-    fn with_buffers(json: Value, bin: Option<Vec<u8>>, glb: bool, base_dir: Option<&Path>, name: &str) -> Result<Document, GltfError> {
+    fn with_buffers(json: Value, mut bin: Option<Vec<u8>>, glb: bool, base_dir: Option<&Path>, name: &str) -> Result<Document, GltfError> {
         let err = |path: &str, msg: String| GltfError::new(name, path, msg);
-        let mut bin = bin;
         let mut buffers = Vec::new();
         for (i, b) in arr(&json, "buffers").iter().enumerate() {
             let path = format!("buffers[{i}]");

@@ -465,7 +465,7 @@ fn load_prim(doc: &Document, m: usize, p: usize, with_targets: bool, with_skin: 
                 Some(a) => {
                     // Checked here (so that a bad target is named whether or not a frame uses
                     // it), read again when a frame needs it.
-                    let d = targets.read(doc, a, &tp)?;
+                    let d = read_target(doc, a, &tp)?;
                     if d.len() != positions.len() {
                         return Err(doc.err(&tp, format!("POSITION has {} elements, the primitive has {v} vertices", d.len() / 3)));
                     }
@@ -474,7 +474,6 @@ fn load_prim(doc: &Document, m: usize, p: usize, with_targets: bool, with_skin: 
                 None => targets.accessors.push(None), // no position delta: contributes nothing
             }
         }
-        targets.held = vec![None; targets.accessors.len()];
     }
     let mut skin_sets = Vec::new();
     if with_skin {
@@ -737,14 +736,18 @@ fn frame_times(doc: &Document, clip: &Clip, layout: Layout, node: usize, opts: &
     }
 }
 
-/// frame = base + Σ w·d (see the module notes for the exact order).
 /// The morph targets' POSITION deltas of a primitive, read when a frame first needs one and
 /// dropped after the last frame that does: a clip stored as one target per frame would
 /// otherwise be held twice while it is read (as targets and as frames).
+fn read_target(doc: &Document, accessor: usize, path: &str) -> Result<Vec<f32>, GltfError> {
+    Ok(read_finite(doc, accessor, 3, &format!("{path}.POSITION"))?.values)
+}
+
 #[derive(Default)]
 struct Targets {
     /// Each target's accessor and JSON path (`None`: no POSITION delta).
     accessors: Vec<Option<(usize, String)>>,
+    /// The deltas of the targets read and still needed (one slot per target, from [`Targets::plan`]).
     held: Vec<Option<Vec<f32>>>,
     /// Per target, the last frame with a non-zero weight (see [`Targets::plan`]).
     last_use: Vec<usize>,
@@ -759,12 +762,9 @@ impl Targets {
         self.accessors.is_empty()
     }
 
-    fn read(&self, doc: &Document, accessor: usize, path: &str) -> Result<Vec<f32>, GltfError> {
-        Ok(read_finite(doc, accessor, 3, &format!("{path}.POSITION"))?.values)
-    }
-
     /// Notes, from the weights of every frame, after which frame each target can go.
     fn plan(&mut self, weights: &[Vec<f32>]) {
+        self.held = vec![None; self.len()];
         self.last_use = vec![0; self.len()];
         for (f, w) in weights.iter().enumerate() {
             for (k, &wk) in w.iter().enumerate().take(self.len()) {
@@ -785,7 +785,7 @@ impl Targets {
                 continue;
             }
             if self.held[k].is_none() {
-                self.held[k] = Some(self.read(doc, *accessor, path)?);
+                self.held[k] = Some(read_target(doc, *accessor, path)?);
             }
             let d = self.held[k].as_deref().unwrap_or_default();
             if d.is_empty() {

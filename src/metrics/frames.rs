@@ -9,7 +9,7 @@ use crate::animation::Animation;
 
 /// What one decoded frame adds to the measures (computed in any order or in parallel).
 #[derive(Clone, Copy, Debug, Default)]
-pub struct FrameTerms {
+struct FrameTerms {
     kg: (f64, f64),
     sted: (f64, f64),
     vertex: (f64, f64),
@@ -23,7 +23,7 @@ pub struct Measures {
     pub vertex: VertexError,
 }
 
-/// Accumulates [`FrameTerms`] frame by frame, in frame order.
+/// Accumulates the measures of decoded frames given in frame order, a window at a time.
 pub struct FrameByFrame<'c, 'a> {
     original: &'a Animation,
     ctx: &'c StedContext<'a>,
@@ -48,7 +48,7 @@ impl<'c, 'a> FrameByFrame<'c, 'a> {
     }
 
     /// The terms of decoded frame `f`, with decoded frame `f − 1` for `f ≥ 1`.
-    pub fn terms(&self, f: usize, prev: Option<&[f32]>, frame: &[f32]) -> Result<FrameTerms, MetricsError> {
+    fn terms(&self, f: usize, prev: Option<&[f32]>, frame: &[f32]) -> Result<FrameTerms, MetricsError> {
         let n = 3 * self.original.vertex_count;
         if let Some(i) = frame.iter().position(|x| !x.is_finite()) {
             return Err(MetricsError::NotFinite { index: f * n + i });
@@ -64,7 +64,7 @@ impl<'c, 'a> FrameByFrame<'c, 'a> {
     }
 
     /// Adds the terms of the next frame (frames must come in order 0, 1, 2, …).
-    pub fn add(&mut self, t: FrameTerms) {
+    fn add(&mut self, t: FrameTerms) {
         self.next += 1;
         self.kg = (self.kg.0 + t.kg.0, self.kg.1 + t.kg.1);
         self.sted = (self.sted.0 + t.sted.0, self.sted.1 + t.sted.1);

@@ -12,7 +12,7 @@ mod sted;
 mod vertex_error;
 
 pub use diameter::diameter;
-pub use frames::{FrameByFrame, FrameTerms, Measures};
+pub use frames::{FrameByFrame, Measures};
 pub use kg::kg;
 pub use rate::bpfv;
 pub use sted::{sted, Sted, StedContext, StedParams};
