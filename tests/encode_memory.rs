@@ -98,17 +98,14 @@ fn target_data_used_elsewhere_is_kept() {
     assert!(loaded.doc.list("accessors")[other].get("bufferView").is_none(), "an unshared target kept its data");
 }
 
-/// Max RSS of the whole `coddyac encode` on samba (medium) over its float32 frames: 6.4×
-/// two rounds ago, 4.5× after the third, 2.4× since the report measures its deblocking
-/// variants and the encoder scores its own a window of decoded frames at a time (2 cores,
-/// this machine). The bound is the aim, three times the frames.
-#[test]
-fn encode_command_peak_stays_below_three_times_the_frames() {
-    let Some(path) = support::shared_file("samba/samba.glb") else { return };
+/// Max RSS of `coddyac encode samba.glb ARGS` over the float32 frames, or `None` (said)
+/// without the data or `/usr/bin/time`.
+fn samba_encode_peak_ratio(args: &[&str]) -> Option<(f64, f64)> {
+    let path = support::shared_file("samba/samba.glb")?;
     let time = std::path::Path::new("/usr/bin/time");
     if !time.exists() {
         eprintln!("skipped: no /usr/bin/time to read the peak with");
-        return;
+        return None;
     }
     let dir = support::tempdir();
     let out = dir.path().join("samba.glb");
@@ -122,6 +119,7 @@ fn encode_command_peak_stays_below_three_times_the_frames() {
         .arg("-o")
         .arg(&out)
         .arg("--json")
+        .args(args)
         .output()
         .unwrap();
     assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
@@ -129,6 +127,25 @@ fn encode_command_peak_stays_below_three_times_the_frames() {
     let item = &v["files"][0]["items"][0];
     let frames_bytes = item["vertices"].as_f64().unwrap() * item["frames"].as_f64().unwrap() * 12.0;
     let kib: f64 = std::fs::read_to_string(&report).unwrap().lines().last().unwrap().trim().parse().unwrap();
-    let ratio = kib * 1024.0 / frames_bytes;
-    assert!(ratio < 3.0, "encode peak {:.1} MiB = {ratio:.2}× the float32 frames", kib / 1024.0);
+    Some((kib / 1024.0, kib * 1024.0 / frames_bytes))
+}
+
+/// Max RSS of the whole `coddyac encode` on samba (medium) over its float32 frames: 6.4×
+/// two rounds ago, 4.5× after the third, 2.4× since the report measures its deblocking
+/// variants and the encoder scores its own a window of decoded frames at a time (2 cores,
+/// this machine). The bound is the aim, three times the frames.
+#[test]
+fn encode_command_peak_stays_below_three_times_the_frames() {
+    let Some((mib, ratio)) = samba_encode_peak_ratio(&[]) else { return };
+    assert!(ratio < 3.0, "encode peak {mib:.1} MiB = {ratio:.2}× the float32 frames");
+}
+
+/// The same with rate control (`--target-sted 0.01`, 12 trials over three cluster counts):
+/// 6.5× (two analyses, each with up to 200 principal directions per cluster in f64), then
+/// 3.0× once the decompositions keep only the directions the search's errors take. The bound
+/// leaves room for this machine's RSS noise (±1 MiB) over that.
+#[test]
+fn rate_control_peak_stays_near_three_times_the_frames() {
+    let Some((mib, ratio)) = samba_encode_peak_ratio(&["--target-sted", "0.01"]) else { return };
+    assert!(ratio < 3.2, "rate control peak {mib:.1} MiB = {ratio:.2}× the float32 frames");
 }

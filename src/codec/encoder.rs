@@ -17,6 +17,8 @@ use serde::Serialize;
 
 /// Frames used for clustering at most; longer clips are subsampled in time for k-means.
 const CLUSTERING_FRAMES: usize = 96;
+/// Vertices whose feature vectors are quantised together (in parallel) before they are coded.
+const FEATURE_BLOCK: usize = 4096;
 const KMEANS_ITERATIONS: usize = 40;
 
 /// What the encoder did, for reports.
@@ -49,7 +51,7 @@ pub struct Encoded {
 pub fn encode(anim: &Animation, params: &Params) -> Result<Encoded, CodecError> {
     check_params(params)?;
     let prepared = prepare(anim)?;
-    let analysis = prepared.analyse_for(params, Some(params.pca_error));
+    let analysis = prepared.analyse_for(params, false);
     analysis.finish(params)
 }
 
@@ -163,8 +165,8 @@ pub struct Analysis<'p, 'a> {
     members: Vec<Vec<usize>>,
     /// Per segment, per cluster.
     decompositions: Vec<Vec<Decomposition>>,
-    /// The one PCA error the decompositions were cut to, if they were (see [`Prepared::analyse_for`]).
-    only_pca_error: Option<f64>,
+    /// Whether the decompositions keep spare directions beyond those the PCA errors asked so far take (see [`Prepared::analyse_for`]).
+    spare: bool,
 }
 
 impl<'a> Prepared<'a> {
@@ -176,14 +178,17 @@ impl<'a> Prepared<'a> {
         CONTAINER + 20 + 4 + 4 * self.anim.times.len() + self.connectivity_bytes.len()
     }
 
-    /// Clusters the trajectories and decomposes every cluster and segment.
+    /// Clusters the trajectories and decomposes every cluster and segment, for PCA errors
+    /// around `params.pca_error` (any other is served too, at the cost of computing
+    /// directions again).
     pub fn analyse(&self, params: &Params) -> Analysis<'_, 'a> {
-        self.analyse_for(params, None)
+        self.analyse_for(params, true)
     }
 
-    /// [`Prepared::analyse`]; with `only_pca_error` each decomposition keeps just the vectors
-    /// that PCA error takes, and the analysis serves only that error (one encode, not rate control).
-    pub(crate) fn analyse_for(&self, params: &Params, only_pca_error: Option<f64>) -> Analysis<'_, 'a> {
+    /// [`Prepared::analyse`]. Each decomposition keeps the directions that `params.pca_error`
+    /// takes, and with `spare` as many again (rate control moves the error around it; one
+    /// encode keeps none spare).
+    pub(crate) fn analyse_for(&self, params: &Params, spare: bool) -> Analysis<'_, 'a> {
         let (anim, source, f) = (self.anim, &self.source, self.anim.frame_count);
         let coded = self.conn.coded_vertex_count();
         // Clusters over whole trajectories (subsampled in time for long clips).
@@ -233,10 +238,11 @@ impl<'a> Prepared<'a> {
                     .par_iter()
                     .map(|m| {
                         let rows = self.cluster_rows(m, range.clone());
-                        let mut d = decompose(&rows, dim, params.max_basis);
-                        if let Some(e) = only_pca_error {
-                            d.retain_for(&rows, edge_length, e);
-                        }
+                        let d = decompose(&rows, dim, params.max_basis);
+                        let taken = d.truncate(&rows, edge_length, params.pca_error).basis.ncols();
+                        // Rate control's first steps go to finer errors, which take about
+                        // twice the vectors per halving: room for those (more is computed again).
+                        d.keep(if spare { 3 * taken + 8 } else { taken });
                         d
                     })
                     .collect()
@@ -256,7 +262,7 @@ impl<'a> Prepared<'a> {
             label_recording,
             members,
             decompositions,
-            only_pca_error,
+            spare,
         }
     }
 
@@ -273,14 +279,18 @@ impl<'a> Prepared<'a> {
 }
 
 impl Analysis<'_, '_> {
+    /// Drops the spare directions (rate control, while another analysis is tried).
+    pub(crate) fn release_spare(&self) {
+        self.decompositions.iter().flatten().for_each(|d| d.release(false));
+    }
+
     /// Whether this analysis is the one `params` would compute (same clusters, segments,
-    /// basis bound and step rule); PCA error and quantisation bits may differ, unless it was cut to one PCA error.
+    /// basis bound and step rule); PCA error and quantisation bits may differ.
     pub fn serves(&self, params: &Params) -> bool {
         self.clusters_asked == params.clusters
             && self.segment_frames == params.segment_frames
             && self.max_basis == params.max_basis
             && self.edge_adaptive_steps == params.edge_adaptive_steps
-            && self.only_pca_error.map_or(true, |e| e == params.pca_error)
     }
 
     /// Quantises and codes everything with `params`' PCA error and bits: the same bytes as
@@ -339,6 +349,7 @@ impl Analysis<'_, '_> {
                 .map(|((m, &step), dec)| {
                     let mean_step = step / (dim as f64).sqrt();
                     let pca = dec.truncate(&p.cluster_rows(m, range.clone()), p.edge_length, params.pca_error);
+                    dec.release(self.spare);
                     basis::quantise(&pca, params.basis_bits, mean_step)
                 })
                 .collect();
@@ -351,26 +362,31 @@ impl Analysis<'_, '_> {
             }
             let bases: Vec<ClusterBasis> =
                 quantised.iter().zip(&steps).map(|(q, &step)| q.dequantise(step / (dim as f64).sqrt())).collect();
-            // Quantised feature vectors of every geometry vertex (in parallel), then coded in order.
-            let targets: Vec<Vec<i32>> = (0..coded)
-                .into_par_iter()
-                .map(|kk| {
-                    if matches!(conn.predictors[kk], Predictor::CopyOf(_)) {
-                        return Vec::new();
-                    }
-                    let b = &bases[labels[kk] as usize];
-                    let t: Vec<f64> = range.clone().flat_map(|fr| anim.position(fr, source[kk])).map(|x| x as f64).collect();
-                    (0..b.projector.nrows())
-                        .map(|j| {
-                            let c: f64 = b.projector.row(j).iter().zip(t.iter().zip(&b.mean)).map(|(p, (x, m))| p * (x - m)).sum();
-                            features::quantise(c / steps[labels[kk] as usize])
-                        })
-                        .collect()
-                })
-                .collect();
+            drop(quantised);
+            // Quantised feature vectors of the geometry vertices, a block at a time in parallel,
+            // then coded in order (not all of them held: they were the bases' size again at the
+            // peak of a fine trial).
             let mut geometry = SegmentGeometry::new(&conn.predictors, labels, &bases, &steps, &p.parallelograms);
-            for (kk, t) in targets.into_iter().enumerate() {
-                geometry.encode_vertex(&mut feature_enc, &mut feature_models, kk, t);
+            for block in (0..coded).step_by(FEATURE_BLOCK) {
+                let targets: Vec<Vec<i32>> = (block..coded.min(block + FEATURE_BLOCK))
+                    .into_par_iter()
+                    .map(|kk| {
+                        if matches!(conn.predictors[kk], Predictor::CopyOf(_)) {
+                            return Vec::new();
+                        }
+                        let b = &bases[labels[kk] as usize];
+                        let t: Vec<f64> = range.clone().flat_map(|fr| anim.position(fr, source[kk])).map(|x| x as f64).collect();
+                        (0..b.projector.nrows())
+                            .map(|j| {
+                                let c: f64 = b.projector.row(j).iter().zip(t.iter().zip(&b.mean)).map(|(p, (x, m))| p * (x - m)).sum();
+                                features::quantise(c / steps[labels[kk] as usize])
+                            })
+                            .collect()
+                    })
+                    .collect();
+                for (kk, t) in (block..).zip(targets) {
+                    geometry.encode_vertex(&mut feature_enc, &mut feature_models, kk, t);
+                }
             }
         }
         let (basis_bytes, basis_recording) = basis_enc.finish_recorded();

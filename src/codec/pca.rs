@@ -36,9 +36,15 @@ pub fn cluster_pca(rows: &[f32], dim: usize, edge_length: f64, threshold: f64, m
 /// once and truncated for any number of thresholds (rate control tries many).
 pub struct Decomposition {
     pub mean: Vec<f64>,
-    /// Eigenvalues, largest first, with their unit eigenvectors as the columns of `vectors`.
+    /// Eigenvalues of every direction found, largest first.
     values: Vec<f64>,
-    vectors: DMatrix<f64>,
+    /// The first of those directions (unit eigenvectors as columns), as many as
+    /// [`Decomposition::release`] left: the directions of up to `max_basis` per cluster are
+    /// the frames' size again (17 MB of f64 on samba), and a threshold takes a few of them.
+    /// A threshold that needs more computes them again from the rows, the same bits.
+    held: Mutex<DMatrix<f64>>,
+    /// The `decompose` bound, to compute the directions again.
+    max_basis: usize,
     dim: usize,
     /// Equation-3 errors with 0, 1, 2, … vectors, as far as a truncation needed them: a
     /// later threshold that they answer costs nothing.
@@ -54,90 +60,150 @@ struct ErrorCurve {
     rms: Vec<f64>,
     /// No further vector can be taken (rank reached or all vectors taken).
     complete: bool,
+    /// How many vectors the last truncation took, and the most any took.
+    last: usize,
+    most: usize,
 }
 
 /// The decomposition of `rows` (n × D row-major) into at most `max_basis` directions.
 pub fn decompose(rows: &[f32], dim: usize, max_basis: usize) -> Decomposition {
     let mean = mean_trajectory(rows, dim);
+    let (values, vectors) = directions(rows, dim, &mean, max_basis);
+    Decomposition { mean, values, held: Mutex::new(vectors), max_basis, dim, curve: Mutex::new(ErrorCurve::default()) }
+}
+
+/// The principal directions of `rows` around `mean`: the same bits on every call.
+fn directions(rows: &[f32], dim: usize, mean: &[f64], max_basis: usize) -> (Vec<f64>, DMatrix<f64>) {
     let n = rows.len() / dim;
     let limit = max_basis.min(dim).min(n.saturating_sub(1));
-    let curve = Mutex::new(ErrorCurve::default());
     if limit == 0 {
-        return Decomposition { mean, values: Vec::new(), vectors: DMatrix::zeros(dim, 0), dim, curve };
+        return (Vec::new(), DMatrix::zeros(dim, 0));
     }
-    let s = centred(rows, dim, &mean);
-    let (values, vectors) = principal_directions(&s, limit);
-    Decomposition { mean, values, vectors, dim, curve }
+    principal_directions(rows, dim, mean, limit)
+}
+
+/// Locks, taking the data of a poisoned lock (a panic elsewhere leaves it consistent).
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 impl Decomposition {
     /// The smallest basis whose equation-3 error on `rows` (the rows it was computed from)
     /// is at most `threshold`.
     pub fn truncate(&self, rows: &[f32], edge_length: f64, threshold: f64) -> ClusterPca {
-        let mut curve = self.curve.lock().unwrap_or_else(|e| e.into_inner());
+        let mut curve = lock(&self.curve);
         if curve.edge_length != edge_length || curve.errors.is_empty() {
             *curve = ErrorCurve { edge_length, errors: vec![centred_error(rows, self.dim, &self.mean, edge_length)], ..Default::default() };
             curve.complete = self.values.is_empty();
         }
+        let mut held = lock(&self.held);
         let known = curve.errors.iter().position(|&e| e <= threshold);
         let chosen = match known {
             Some(n) => n,
             None if curve.complete => curve.errors.len() - 1,
-            None => self.extend(&mut curve, rows, threshold),
+            None => self.extend(&mut curve, &mut held, rows, threshold),
         };
+        self.hold_at_least(&mut held, rows, chosen);
+        curve.last = chosen;
+        curve.most = curve.most.max(chosen);
         ClusterPca {
             mean: self.mean.clone(),
-            basis: self.vectors.columns(0, chosen).into_owned(),
+            basis: held.columns(0, chosen).into_owned(),
             coefficient_rms: curve.rms[..chosen].to_vec(),
             error: curve.errors[chosen],
         }
     }
 
-    /// Keeps only the vectors that [`Decomposition::truncate`] takes at `threshold`: the
-    /// same truncation afterwards, without holding up to `max_basis` directions per cluster
-    /// (on samba, 17 MB of f64 at the encoder's peak). A smaller threshold must not be asked
-    /// after this (the caller, [`super::encoder::Analysis`], refuses it).
-    pub fn retain_for(&mut self, rows: &[f32], edge_length: f64, threshold: f64) {
-        let chosen = self.truncate(rows, edge_length, threshold).basis.ncols();
-        if chosen < self.vectors.ncols() {
-            self.vectors = self.vectors.columns(0, chosen).into_owned();
-            self.values.truncate(chosen);
+    /// Drops the directions beyond those needed soon. With `spare` (the analysis rate
+    /// control is trying), keeps those the most demanding truncation took and 8 more, since the
+    /// search comes back to its earlier thresholds and computing the directions again costs
+    /// the PCA again; without, those the last truncation took and half as many again (the
+    /// best shape's analysis, which the search comes back to near its last threshold).
+    pub fn release(&self, spare: bool) {
+        let curve = lock(&self.curve);
+        let keep = if spare { curve.most + 8 } else { curve.last + curve.last / 2 + 8 };
+        drop(curve);
+        self.keep(keep);
+    }
+
+    /// Drops the directions beyond the first `count`.
+    pub fn keep(&self, count: usize) {
+        let mut held = lock(&self.held);
+        if count < held.ncols() {
+            *held = held.columns(0, count).into_owned();
+        }
+    }
+
+    /// Makes sure the first `count` directions are held, computing them again if released.
+    fn hold_at_least(&self, held: &mut DMatrix<f64>, rows: &[f32], count: usize) {
+        if held.ncols() < count.min(self.values.len()) {
+            let (values, vectors) = directions(rows, self.dim, &self.mean, self.max_basis);
+            debug_assert_eq!(values, self.values, "the directions are computed again with other bits");
+            *held = vectors;
         }
     }
 
     /// Takes vectors beyond those `curve` knows until the error is at most `threshold` or
     /// no vector is left; returns how many are taken.
-    fn extend(&self, curve: &mut ErrorCurve, rows: &[f32], threshold: f64) -> usize {
+    ///
+    /// The residual S − Σ yⱼeⱼᵀ is not held (it is the size of the cluster's trajectories in
+    /// f64): the errors of a round of vectors are summed in one pass over the elements, each
+    /// element's residual made by its chain of subtractions over the vectors in order and
+    /// added to each vector's sum in the elements' column-major order. Those are the
+    /// operations, in the order, of subtracting one vector at a time from a held residual:
+    /// the same bits.
+    fn extend(&self, curve: &mut ErrorCurve, held: &mut DMatrix<f64>, rows: &[f32], threshold: f64) -> usize {
         let dim = self.dim;
         let n = rows.len() / dim;
-        let s = centred(rows, dim, &self.mean);
         let scale = 1.0 / (curve.edge_length.max(f64::MIN_POSITIVE) * (n * dim).max(1) as f64);
-        let mut residual = s.clone();
-        let known = curve.errors.len() - 1;
-        for j in 0..self.vectors.ncols() {
-            if self.values[j] <= RANK_TOLERANCE * self.values[0].max(1e-300) {
-                curve.complete = true;
-                break;
+        // Beyond the rank, eigenvalues are rounding noise: no vector there is taken.
+        let top = self.values.first().copied().unwrap_or(0.0).max(1e-300);
+        let usable = self.values.iter().position(|&v| v <= RANK_TOLERANCE * top).unwrap_or(self.values.len());
+        let mut known = curve.errors.len() - 1;
+        let mut y: Vec<Vec<f64>> = Vec::new();
+        while known < usable {
+            // The round ends a little past where the eigenvalues say the error falls under the
+            // threshold (the mean absolute residual is about 0.8 of its root mean square), and
+            // at least doubles the vectors, so that a poor guess costs few rounds.
+            let mut tail: f64 = self.values[..usable].iter().sum();
+            let mut guess = 0;
+            while guess < usable && 0.8 * (tail.max(0.0) / (n * dim).max(1) as f64).sqrt() * scale * (n * dim) as f64 > threshold {
+                tail -= self.values[guess];
+                guess += 1;
             }
-            let e = self.vectors.column(j);
-            let y = coefficients(&s, &e);
-            // Residual and its absolute sum in one pass, in the column-major order of the
-            // one-threshold code (so the errors are the same bits).
-            let mut sum = 0.0;
+            let mut end = usable.min((guess + 4).max(2 * known + 8));
+            // The directions held come first: more are computed again only when those run out.
+            if held.ncols() > known {
+                end = end.min(held.ncols());
+            }
+            self.hold_at_least(held, rows, end);
+            while y.len() < end {
+                y.push(coefficients(rows, &self.mean, &held.column(y.len())));
+            }
+            let mut sums = vec![0f64; end];
+            let mut e = vec![0f64; end];
             for d in 0..dim {
+                for (j, x) in e.iter_mut().enumerate() {
+                    *x = held[(d, j)];
+                }
+                let m = self.mean[d];
                 for i in 0..n {
-                    residual[(i, d)] -= y[i] * e[d];
-                    sum += residual[(i, d)].abs();
+                    let mut r = rows[i * dim + d] as f64 - m;
+                    for j in 0..end {
+                        r -= y[j][i] * e[j];
+                        sums[j] += r.abs();
+                    }
                 }
             }
-            if j >= known {
+            for j in known..end {
                 // nalgebra's norm (as the one-threshold code had it), so both give the same bits.
-                curve.rms.push((nalgebra::DVector::from_column_slice(&y).norm_squared() / n as f64).sqrt());
-                curve.errors.push(sum * scale);
-                if sum * scale <= threshold {
-                    return j + 1;
-                }
+                curve.rms.push((nalgebra::DVector::from_column_slice(&y[j]).norm_squared() / n as f64).sqrt());
+                curve.errors.push(sums[j] * scale);
             }
+            if let Some(p) = curve.errors[known + 1..].iter().position(|&x| x <= threshold) {
+                return known + 1 + p;
+            }
+            known = end;
         }
         curve.complete = true;
         curve.errors.len() - 1
@@ -175,35 +241,39 @@ fn centred_error(rows: &[f32], dim: usize, mean: &[f64], edge_length: f64) -> f6
     sum * scale
 }
 
-/// S·e in a fixed summation order (over D, in order).
-fn coefficients(s: &DMatrix<f64>, e: &nalgebra::DVectorView<f64>) -> Vec<f64> {
-    let (n, dim) = s.shape();
-    let mut y = vec![0f64; n];
-    for k in 0..dim {
-        let x = e[k];
-        let sk = s.column(k);
-        for i in 0..n {
-            y[i] += sk[i] * x;
-        }
-    }
-    y
+/// S·e for S the rows centred on `mean`: each coefficient summed over D in order (the
+/// order, and the centring, of S·e over [`centred`]'s matrix, so the same bits).
+fn coefficients(rows: &[f32], mean: &[f64], e: &nalgebra::DVectorView<f64>) -> Vec<f64> {
+    rows.chunks_exact(mean.len().max(1))
+        .map(|row| {
+            let mut y = 0f64;
+            for ((&x, &m), &ek) in row.iter().zip(mean).zip(e.iter()) {
+                y += (x as f64 - m) * ek;
+            }
+            y
+        })
+        .collect()
 }
 
 /// Eigenvalues below this fraction of the largest are taken as zero (beyond the rank).
 const RANK_TOLERANCE: f64 = 1e-12;
 
-/// The top `m` eigenpairs of SᵀS (D × D), computed from whichever of SᵀS and SSᵀ is smaller.
-fn principal_directions(s: &DMatrix<f64>, m: usize) -> (Vec<f64>, DMatrix<f64>) {
-    let (n, dim) = s.shape();
+/// The top `m` eigenpairs of SᵀS (D × D) for S the rows centred on `mean`, computed from
+/// whichever of SᵀS and SSᵀ is smaller.
+fn principal_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize) -> (Vec<f64>, DMatrix<f64>) {
+    let n = rows.len() / dim;
     let (values, vectors) = if n >= dim {
-        let c = gram(s, true);
+        // SᵀS straight from the rows: S in f64 (n × D) is not made, a large cluster's
+        // biggest matrix beside the rows (two of them in flight at the encoder's peak).
+        let c = gram_of_rows(rows, dim, mean);
         let eig = SymmetricEigen::new(c);
         let order = descending(&eig.eigenvalues);
         let vals: Vec<f64> = order.iter().take(m).map(|&i| eig.eigenvalues[i].max(0.0)).collect();
         let vecs = DMatrix::from_fn(dim, vals.len(), |d, j| eig.eigenvectors[(d, order[j])]);
         (vals, vecs)
     } else {
-        let g = gram(s, false);
+        let s = centred(rows, dim, mean);
+        let g = gram(&s.transpose());
         let eig = SymmetricEigen::new(g);
         let order = descending(&eig.eigenvalues);
         let mut vals = Vec::new();
@@ -243,53 +313,78 @@ fn principal_directions(s: &DMatrix<f64>, m: usize) -> (Vec<f64>, DMatrix<f64>) 
     (values, vectors)
 }
 
-/// SᵀS (`columns`) or SSᵀ, symmetric, by plain loops in a fixed order: BLAS-style kernels
+/// MᵀM of a column-major M, symmetric, by plain loops in a fixed order: BLAS-style kernels
 /// pick fused multiply-adds at run time, and the encoder's output must not depend on the
-/// machine. Each entry is one dot product of two contiguous columns summed in index order
-/// (the order of the first release's loops, so the same bits); the lower triangle mirrors
-/// the upper (x·y = y·x in IEEE arithmetic); columns in parallel.
-fn gram(s: &DMatrix<f64>, columns: bool) -> DMatrix<f64> {
+/// machine. Each entry is one dot product of two columns summed in index order (the order of
+/// the first release's loops, so the same bits).
+fn gram(m: &DMatrix<f64>) -> DMatrix<f64> {
+    let mut upper = upper_zeros(m.ncols());
+    add_gram(&mut upper, m.as_slice(), m.nrows());
+    mirror(upper)
+}
+
+/// SᵀS for S the rows (n × D, row-major) centred on `mean`: the rows are taken
+/// [`GRAM_BLOCK`] at a time into f64 columns and each block's products added onto the
+/// entries, which so sum over the rows in order, as [`gram`] of S does (the same bits).
+fn gram_of_rows(rows: &[f32], dim: usize, mean: &[f64]) -> DMatrix<f64> {
+    let mut upper = upper_zeros(dim);
+    let mut block = Vec::new();
+    for chunk in rows.chunks(GRAM_BLOCK * dim) {
+        let r = chunk.len() / dim;
+        block.clear();
+        block.resize(r * dim, 0f64);
+        for (d, column) in block.chunks_exact_mut(r).enumerate() {
+            for (x, row) in column.iter_mut().zip(chunk.chunks_exact(dim)) {
+                *x = row[d] as f64 - mean[d];
+            }
+        }
+        add_gram(&mut upper, &block, r);
+    }
+    mirror(upper)
+}
+
+/// Rows per block of [`gram_of_rows`]: its f64 block (256 × D) stays in cache.
+const GRAM_BLOCK: usize = 256;
+
+fn upper_zeros(size: usize) -> Vec<Vec<f64>> {
+    (0..size).map(|j| vec![0f64; j + 1]).collect()
+}
+
+/// Adds the column dot products of `m` (column-major, `rows` per column) onto the upper
+/// triangle (`upper[j][i]`, i ≤ j), each continuing its sum in row order; columns in parallel.
+fn add_gram(upper: &mut [Vec<f64>], m: &[f64], rows: usize) {
     use rayon::prelude::*;
-    let t;
-    let m = if columns {
-        s
-    } else {
-        t = s.transpose();
-        &t
-    };
-    let size = m.ncols();
-    let upper: Vec<Vec<f64>> = (0..size)
-        .into_par_iter()
-        .map(|j| {
-            let column = |c: usize| &m.as_slice()[c * m.nrows()..(c + 1) * m.nrows()];
-            let cj = column(j);
-            let mut out = vec![0f64; j + 1];
-            // Eight entries at a time: eight independent sums (each still in index order)
-            // that the compiler can keep in vector lanes.
-            const W: usize = 8;
-            let mut i0 = 0;
-            while i0 + W <= j + 1 {
-                let cs: [&[f64]; W] = std::array::from_fn(|l| column(i0 + l));
-                let mut acc = [0f64; W];
-                for (k, &y) in cj.iter().enumerate() {
-                    for l in 0..W {
-                        acc[l] += cs[l][k] * y;
-                    }
+    let column = |c: usize| &m[c * rows..(c + 1) * rows];
+    upper.par_iter_mut().enumerate().for_each(|(j, out)| {
+        let cj = column(j);
+        // Eight entries at a time: eight independent sums (each still in index order)
+        // that the compiler can keep in vector lanes.
+        const W: usize = 8;
+        let mut i0 = 0;
+        while i0 + W <= j + 1 {
+            let cs: [&[f64]; W] = std::array::from_fn(|l| column(i0 + l));
+            let mut acc: [f64; W] = std::array::from_fn(|l| out[i0 + l]);
+            for (k, &y) in cj.iter().enumerate() {
+                for l in 0..W {
+                    acc[l] += cs[l][k] * y;
                 }
-                out[i0..i0 + W].copy_from_slice(&acc);
-                i0 += W;
             }
-            for (i, o) in out.iter_mut().enumerate().skip(i0) {
-                let mut acc = 0.0;
-                for (x, y) in column(i).iter().zip(cj) {
-                    acc += x * y;
-                }
-                *o = acc;
+            out[i0..i0 + W].copy_from_slice(&acc);
+            i0 += W;
+        }
+        for (i, o) in out.iter_mut().enumerate().skip(i0) {
+            let mut acc = *o;
+            for (x, y) in column(i).iter().zip(cj) {
+                acc += x * y;
             }
-            out
-        })
-        .collect();
-    let mut out = DMatrix::zeros(size, size);
+            *o = acc;
+        }
+    });
+}
+
+/// The symmetric matrix of an upper triangle (x·y = y·x in IEEE arithmetic).
+fn mirror(upper: Vec<Vec<f64>>) -> DMatrix<f64> {
+    let mut out = DMatrix::zeros(upper.len(), upper.len());
     for (j, col) in upper.iter().enumerate() {
         for (i, &v) in col.iter().enumerate() {
             out[(i, j)] = v;
@@ -329,5 +424,97 @@ mod tests {
         let loose = cluster_pca(&rows, dim, 1.0, 0.5, 10);
         assert!(loose.basis.ncols() <= 1);
         assert!((p.mean[0] - 5.0 - rows.chunks(dim).map(|r| r[0] as f64 - 5.0).sum::<f64>() / 40.0).abs() < 1e-4);
+    }
+
+    /// Smooth trajectories of rank about 12 plus noise: many vectors before the error falls.
+    fn noisy_rows(n: usize, dim: usize) -> Vec<f32> {
+        let mut rows = Vec::new();
+        for i in 0..n {
+            for d in 0..dim {
+                let t = d as f64 / dim as f64;
+                let mut x = 3.0;
+                for r in 1..=12 {
+                    x += ((i * r) as f64 * 0.37).sin() * (r as f64 * 7.0 * t).cos() / r as f64;
+                }
+                x += (((i * 31 + d * 17) % 97) as f64 / 97.0 - 0.5) * 1e-3;
+                rows.push(x as f32);
+            }
+        }
+        rows
+    }
+
+    /// The errors with each number of vectors, from a held residual one vector at a time:
+    /// the plain form of `Decomposition::extend`.
+    fn reference_errors(d: &Decomposition, rows: &[f32], edge_length: f64) -> Vec<f64> {
+        let dim = d.dim;
+        let n = rows.len() / dim;
+        let scale = 1.0 / (edge_length * (n * dim) as f64);
+        let held = lock(&d.held).clone();
+        let mut residual = centred(rows, dim, &d.mean);
+        let mut errors = vec![centred_error(rows, dim, &d.mean, edge_length)];
+        for j in 0..held.ncols() {
+            let e = held.column(j);
+            let s = centred(rows, dim, &d.mean);
+            let y: Vec<f64> = (0..n).map(|i| (0..dim).fold(0.0, |acc, k| acc + s[(i, k)] * e[k])).collect();
+            let mut sum = 0.0;
+            for k in 0..dim {
+                for i in 0..n {
+                    residual[(i, k)] -= y[i] * e[k];
+                    sum += residual[(i, k)].abs();
+                }
+            }
+            errors.push(sum * scale);
+        }
+        errors
+    }
+
+    #[test]
+    fn errors_summed_without_the_residual_are_the_held_residuals_bits() {
+        let (n, dim) = (300, 60);
+        let rows = noisy_rows(n, dim);
+        let d = decompose(&rows, dim, 40);
+        let reference = reference_errors(&d, &rows, 0.5);
+        // Thresholds in a falling order make extend run several rounds and calls.
+        for &t in &[0.5, 0.05, 0.01, 1e-3, 1e-4, 1e-6] {
+            let p = d.truncate(&rows, 0.5, t);
+            let n_ref = reference.iter().position(|&e| e <= t).unwrap_or(reference.len() - 1);
+            assert_eq!(p.basis.ncols(), n_ref, "threshold {t}");
+            assert_eq!(p.error.to_bits(), reference[n_ref].to_bits(), "threshold {t}");
+        }
+    }
+
+    #[test]
+    fn released_directions_come_back_with_the_same_bits() {
+        let (n, dim) = (300, 60);
+        let rows = noisy_rows(n, dim);
+        let fresh = decompose(&rows, dim, 40).truncate(&rows, 0.5, 1e-4);
+        let d = decompose(&rows, dim, 40);
+        let loose = d.truncate(&rows, 0.5, 0.05);
+        d.keep(loose.basis.ncols());
+        assert_eq!(lock(&d.held).ncols(), loose.basis.ncols());
+        // A tighter threshold after the release computes the directions again.
+        let tight = d.truncate(&rows, 0.5, 1e-4);
+        assert!(tight.basis.ncols() > loose.basis.ncols());
+        assert_eq!(tight.basis, fresh.basis);
+        assert_eq!(tight.error.to_bits(), fresh.error.to_bits());
+        assert_eq!(tight.coefficient_rms, fresh.coefficient_rms);
+        // With spare, a looser truncation keeps what the tightest took (and 8 more);
+        // without, what the last took and half as many again (and 8 more).
+        d.truncate(&rows, 0.5, 0.05);
+        d.release(true);
+        assert_eq!(lock(&d.held).ncols(), (tight.basis.ncols() + 8).min(40));
+        d.release(false);
+        let last = loose.basis.ncols();
+        assert_eq!(lock(&d.held).ncols(), (last + last / 2 + 8).min(tight.basis.ncols() + 8).min(40));
+    }
+
+    #[test]
+    fn the_gram_of_the_rows_in_blocks_is_the_gram_of_s() {
+        // More rows than a block, so that sums carry across blocks.
+        let (n, dim) = (GRAM_BLOCK * 2 + 37, 24);
+        let rows = noisy_rows(n, dim);
+        let mean = mean_trajectory(&rows, dim);
+        let s = centred(&rows, dim, &mean);
+        assert_eq!(gram_of_rows(&rows, dim, &mean), gram(&s));
     }
 }

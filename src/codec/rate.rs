@@ -248,9 +248,9 @@ struct Search<'s, 'a> {
     options: &'s RateOptions,
     prepared: &'s Prepared<'a>,
     context: &'s StedContext<'a>,
-    /// The analyses held: the best shape's cluster count's and the one being tried (an
-    /// analysis holds the PCA of every cluster, about the frames' size: holding one per
-    /// cluster count tried raised the search's peak by that much each).
+    /// The analyses held: the best shape's cluster count's (without spare directions) and the
+    /// one being tried (an analysis holds the clusters and their PCA: holding one per cluster
+    /// count tried raised the search's peak by that much each).
     analyses: Vec<Analysis<'s, 'a>>,
     /// Every cluster count analysed so far (the budget counts each once, held or not).
     analysed: Vec<usize>,
@@ -404,9 +404,10 @@ impl<'s, 'a> Search<'s, 'a> {
         self.trials.len() + ANALYSIS_COST * self.analysed.len().saturating_sub(1)
     }
 
-    fn analysis(&mut self, clusters: usize) -> usize {
+    /// The analysis for `clusters`, made for PCA errors around `pca_error` if it is not held.
+    fn analysis(&mut self, clusters: usize, pca_error: f64) -> usize {
         let base = &self.options.base;
-        let p = Params { clusters, ..base.clone() };
+        let p = Params { clusters, pca_error, ..base.clone() };
         if let Some(i) = self.analyses.iter().position(|a| a.serves(&p)) {
             return i;
         }
@@ -416,6 +417,7 @@ impl<'s, 'a> Search<'s, 'a> {
         if let Some(k) = self.keep {
             let kept = Params { clusters: k, ..base.clone() };
             self.analyses.retain(|a| a.serves(&kept));
+            self.analyses.iter().for_each(|a| a.release_spare());
         }
         let prepared: &'s Prepared<'a> = self.prepared;
         self.analyses.push(prepared.analyse(&p));
@@ -431,7 +433,7 @@ impl<'s, 'a> Search<'s, 'a> {
         if let Some(i) = self.trials.iter().position(|t| t.params == params) {
             return Ok(i);
         }
-        let a = self.analysis(shape.clusters);
+        let a = self.analysis(shape.clusters, params.pca_error);
         let (encoded, m) = evaluate(&self.analyses[a], self.anim, self.context, &params)?;
         let (bpfv, sted, kg) = (m.bpfv, m.sted, m.kg);
         let feasible = self.feasible(bpfv, sted, kg);
