@@ -240,9 +240,10 @@ impl<'a> Prepared<'a> {
                         let rows = self.cluster_rows(m, range.clone());
                         let d = decompose(&rows, dim, params.max_basis);
                         let taken = d.truncate(&rows, edge_length, params.pca_error).basis.ncols();
-                        // Rate control's first steps go to finer errors, which take about
-                        // twice the vectors per halving: room for those (more is computed again).
-                        d.keep(if spare { 3 * taken + 8 } else { taken });
+                        // Rate control's first steps go to finer errors: room for a quarter of
+                        // this one (a finer one computes the directions again).
+                        let n = rows.len() / dim.max(1);
+                        d.keep(if spare { taken.max(d.estimated_count(n, edge_length, params.pca_error / 4.0)) + 8 } else { taken });
                         d
                     })
                     .collect()

@@ -134,6 +134,22 @@ impl Decomposition {
         }
     }
 
+    /// How many vectors the eigenvalues say an error of `threshold` takes, for `n` rows: the
+    /// mean absolute residual is about 0.8 of its root mean square (cheap: no pass over the rows).
+    pub fn estimated_count(&self, n: usize, edge_length: f64, threshold: f64) -> usize {
+        let top = self.values.first().copied().unwrap_or(0.0).max(1e-300);
+        let usable = self.values.iter().position(|&v| v <= RANK_TOLERANCE * top).unwrap_or(self.values.len());
+        let size = (n * self.dim).max(1) as f64;
+        let error = |tail: f64| 0.8 * (tail.max(0.0) / size).sqrt() / edge_length.max(f64::MIN_POSITIVE);
+        let mut tail: f64 = self.values[..usable].iter().sum();
+        let mut count = 0;
+        while count < usable && error(tail) > threshold {
+            tail -= self.values[count];
+            count += 1;
+        }
+        count
+    }
+
     /// Makes sure the first `count` directions are held, computing them again if released.
     fn hold_at_least(&self, held: &mut DMatrix<f64>, rows: &[f32], count: usize) {
         if held.ncols() < count.min(self.values.len()) {
@@ -163,14 +179,8 @@ impl Decomposition {
         let mut y: Vec<Vec<f64>> = Vec::new();
         while known < usable {
             // The round ends a little past where the eigenvalues say the error falls under the
-            // threshold (the mean absolute residual is about 0.8 of its root mean square), and
-            // at least doubles the vectors, so that a poor guess costs few rounds.
-            let mut tail: f64 = self.values[..usable].iter().sum();
-            let mut guess = 0;
-            while guess < usable && 0.8 * (tail.max(0.0) / (n * dim).max(1) as f64).sqrt() * scale * (n * dim) as f64 > threshold {
-                tail -= self.values[guess];
-                guess += 1;
-            }
+            // threshold, and at least doubles the vectors, so that a poor guess costs few rounds.
+            let guess = self.estimated_count(n, curve.edge_length, threshold);
             let mut end = usable.min((guess + 4).max(2 * known + 8));
             // The directions held come first: more are computed again only when those run out.
             if held.ncols() > known {
