@@ -111,7 +111,7 @@ fn version_and_magic_are_checked() {
     let mut bytes = codec::encode(&a, &Params::default()).unwrap();
     bytes[4] += 1;
     let e: CodecError = codec::decode(&bytes).unwrap_err();
-    assert!(e.to_string().contains("version 2.0 is not supported"), "{e}");
+    assert!(e.to_string().contains(&format!("version 2.{} is not supported", codec::stream::VERSION_MINOR)), "{e}");
     bytes[4] -= 1;
     bytes[0] = b'X';
     assert!(codec::decode(&bytes).unwrap_err().to_string().contains("bad magic"));

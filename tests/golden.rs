@@ -18,10 +18,14 @@ fn checksum(d: &codec::Decoded) -> u64 {
     h
 }
 
+fn decode_golden(name: &str) -> codec::Decoded {
+    let bytes = std::fs::read(format!("{}/tests/golden/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    codec::decode(&bytes).unwrap()
+}
+
 #[test]
 fn version_1_0_golden_stream_decodes_to_its_checksum() {
-    let bytes = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/golden/v1.0.cdyc")).unwrap();
-    let d = codec::decode(&bytes).unwrap();
+    let d = decode_golden("v1.0.cdyc");
     assert_eq!(d.animation.vertex_count, 986);
     assert_eq!(d.animation.frame_count, 40);
     assert_eq!(d.animation.triangles.len(), 1968);
@@ -34,3 +38,56 @@ fn version_1_0_golden_stream_decodes_to_its_checksum() {
 
 /// Written by `cargo run --release --example make_golden` when version 1.0 was frozen.
 const GOLDEN_1_0: u64 = 0xcacb_ba9e_436c_542f;
+
+#[test]
+fn version_1_1_golden_stream_decodes_to_its_checksum() {
+    let bytes = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/golden/v1.1.cdyc")).unwrap();
+    assert_eq!(bytes[4..6], [1, 1], "a 1.1 stream");
+    let d = decode_golden("v1.1.cdyc");
+    assert_eq!(d.animation.frame_count, 40);
+    assert!(d.signalling.is_some());
+    assert_eq!(checksum(&d), GOLDEN_1_1);
+}
+
+/// Written by `cargo run --release --example make_golden` when version 1.1 was frozen. The
+/// same as 1.0's: 1.1 changes only how the basis is predicted (losslessly), and the sample and
+/// parameters are the same.
+const GOLDEN_1_1: u64 = 0xcacb_ba9e_436c_542f;
+
+#[test]
+fn a_later_minor_version_is_refused() {
+    let mut bytes = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/golden/v1.1.cdyc")).unwrap();
+    bytes[5] = 2;
+    let e = codec::decode(&bytes).unwrap_err().to_string();
+    assert!(e.contains("version 1.2 is not supported") && e.contains("1.0 to 1.1"), "{e}");
+}
+
+/// A stream whose bases use lag prediction (the sample's 40 frames made two copies of its
+/// first 20): every truncated prefix is refused, and no flipped bit panics.
+#[test]
+fn lagged_streams_fail_cleanly_when_cut_or_flipped() {
+    let mut a = coddyac::samples::generate("bending_tube").unwrap();
+    let n = 3 * a.vertex_count;
+    let half = a.frame_count / 2;
+    let (first, second) = a.positions.split_at_mut(half * n);
+    second[..half * n].copy_from_slice(first);
+    let p = codec::Params { clusters: 6, ..codec::Params::default() };
+    let bytes = codec::encode(&a, &p).unwrap();
+    let plain = codec::encode(&coddyac::samples::generate("bending_tube").unwrap(), &p).unwrap();
+    assert!(bytes.len() < plain.len(), "the periodic copy codes smaller: {} against {}", bytes.len(), plain.len());
+    let d = codec::decode(&bytes).unwrap();
+    assert!(d.animation.positions[..half * n] == d.animation.positions[half * n..2 * half * n], "lossless lag: the copies decode alike");
+    for len in 0..bytes.len() {
+        assert!(codec::decode(&bytes[..len]).is_err(), "a prefix of {len} bytes decoded");
+    }
+    let mut seed = 7u64;
+    for _ in 0..500 {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        let mut b = bytes.clone();
+        let at = (seed >> 33) as usize % b.len();
+        b[at] ^= 1 << ((seed >> 20) % 8);
+        if let Ok(d) = codec::decode(&b) {
+            assert_eq!(d.animation.positions.len(), a.positions.len());
+        }
+    }
+}

@@ -1,6 +1,8 @@
 //! Coding of each cluster's mean trajectory and basis vectors, in the spirit of COBRA:
 //! both are smooth in time, so each sample is predicted from the earlier samples of the
-//! same coordinate (x, y or z) and only the quantised residual is coded.
+//! same coordinate (x, y or z) and only the quantised residual is coded. Since 1.1 a signal
+//! may also be predicted from P frames back: a periodic motion repeats its trajectories, so
+//! its means and basis vectors repeat too (horse-gallop is two copies of one cycle).
 //!
 //! Quantisation: the mean trajectory with step `mean_step`; basis vector j with step
 //! 2^(-e_j/4), where e_j comes from the basis bits and the spread of vector j's
@@ -106,83 +108,217 @@ impl QuantisedBasis {
     }
 }
 
-/// Adaptive models shared by all clusters and segments of a stream.
+/// Adaptive models shared by all clusters and segments of a stream, for the stream's
+/// minor version (1.1 adds the lag modes of [`Prediction`]).
 pub struct BasisModels {
+    minor: u8,
     count: IntModel,
     exponent: IntModel,
     mean: IntModel,
     order: BitModel,
+    /// 1.1: whether a signal is predicted from P frames back, and whether on the lag difference.
+    lag: BitModel,
+    lag_delta: BitModel,
+    period: IntModel,
     vector: Vec<IntModel>,
+    /// 1.1: residuals of the samples a plain lag predicts (near zero in a periodic motion),
+    /// apart from the others so that each model adapts to its own magnitudes (horse-gallop's
+    /// basis 10,960 → 9,588 B).
+    lagged_mean: IntModel,
+    lagged_vector: Vec<IntModel>,
 }
 
 impl Default for BasisModels {
+    /// The models of the version the encoder writes.
     fn default() -> Self {
+        BasisModels::for_minor(super::stream::VERSION_MINOR)
+    }
+}
+
+impl BasisModels {
+    pub fn for_minor(minor: u8) -> Self {
         BasisModels {
+            minor,
             count: IntModel::new(),
             exponent: IntModel::new(),
             mean: IntModel::new(),
             order: BitModel::default(),
+            lag: BitModel::default(),
+            lag_delta: BitModel::default(),
+            period: IntModel::new(),
             vector: (0..8).map(|_| IntModel::new()).collect(),
+            lagged_mean: IntModel::new(),
+            lagged_vector: (0..8).map(|_| IntModel::new()).collect(),
         }
     }
 }
 
-/// Residuals of a coordinate-interleaved signal (x0 y0 z0 x1 …) under a prediction of
-/// order 1 (previous sample) or 2 (linear extrapolation), per coordinate.
-fn residuals(q: &[i32], second_order: bool) -> Vec<i64> {
-    (0..q.len())
-        .map(|i| {
-            let x = q[i] as i64;
-            let p = if i >= 6 && second_order {
-                2 * q[i - 3] as i64 - q[i - 6] as i64
-            } else if i >= 3 {
-                q[i - 3] as i64
-            } else {
-                0
-            };
-            x - p
-        })
-        .collect()
+/// How the samples of a coordinate-interleaved signal (x0 y0 z0 x1 …) are predicted from the
+/// earlier samples of the same coordinate: order 1 (x[t−1]) or 2 (2x[t−1] − x[t−2]), and in
+/// 1.1 optionally from P frames back for frames t ≥ P (a periodic motion repeats its
+/// trajectories, hence its means and bases); the order serves the frames before P.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Prediction {
+    pub second_order: bool,
+    pub lag: Lag,
 }
 
-fn encode_signal(enc: &mut RangeEncoder, order: &mut BitModel, model: &mut IntModel, q: &[i32]) {
-    let cost = |r: &[i64]| r.iter().map(|x| x.unsigned_abs()).sum::<u64>();
-    let (r1, r2) = (residuals(q, false), residuals(q, true));
-    // Order-1 residuals always fit in i32 (samples are within ±2^29); order 2 is taken
-    // only when it is cheaper and all of its residuals fit too.
-    let fits = |r: &[i64]| r.iter().all(|&x| i32::try_from(x).is_ok());
-    let second = cost(&r2) < cost(&r1) && fits(&r2);
-    enc.encode_bit(order, second);
-    for r in if second { r2 } else { r1 } {
-        model.encode_signed(enc, r as i32);
-    }
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Lag {
+    None,
+    /// x[t−P].
+    Plain(usize),
+    /// x[t−P] + x[t−1] − x[t−1−P]: order 1 on the lag difference.
+    Delta(usize),
 }
 
-fn decode_signal(dec: &mut RangeDecoder, order: &mut BitModel, model: &mut IntModel, dim: usize) -> Option<Vec<i32>> {
-    let second = dec.decode_bit(order);
-    let mut q: Vec<i32> = Vec::with_capacity(dim);
-    for i in 0..dim {
-        let r = model.decode_signed(dec)? as i64;
-        let p = if i >= 6 && second {
-            2 * q[i - 3] as i64 - q[i - 6] as i64
+impl Prediction {
+    const ORDER_1: Prediction = Prediction { second_order: false, lag: Lag::None };
+
+    /// The prediction of sample `i` from `q[..i]` (exact, in i64), and whether its residual
+    /// goes to the lagged models: those of a plain lag only (a lag difference behaves like
+    /// an order-1 residual, and small lags of it serve smooth signals: the golden sample's
+    /// stream was 5,913 B with its residuals in the lagged models, 5,837 B without).
+    #[inline]
+    fn of(self, q: &[i32], i: usize) -> (i64, bool) {
+        let back = |d: usize| q[i - d] as i64;
+        match self.lag {
+            Lag::Plain(p) if i >= 3 * p => return (back(3 * p), true),
+            Lag::Delta(p) if i >= 3 * p + 3 => return (back(3 * p) + back(3) - back(3 * p + 3), false),
+            Lag::Delta(p) if i >= 3 * p => return (back(3 * p), false),
+            _ => {}
+        }
+        let p = if self.second_order && i >= 6 {
+            2 * back(3) - back(6)
         } else if i >= 3 {
-            q[i - 3] as i64
+            back(3)
         } else {
             0
         };
-        q.push(i32::try_from(p + r).ok()?);
+        (p, false)
     }
-    Some(q)
+
+    /// The residuals' Exp-Golomb bits (a closer estimate of the coded size than the sum of
+    /// |r| that 1.0's encoder used: horse-gallop's basis 9,588 → 9,362 B), or `None` when a
+    /// residual would not fit in i32 or the cost reaches `bound` (the candidate to beat).
+    fn cost(self, q: &[i32], bound: u64) -> Option<u64> {
+        let mut sum = 0u64;
+        for i in 0..q.len() {
+            let r = q[i] as i64 - self.of(q, i).0;
+            i32::try_from(r).ok()?;
+            // Bits of the Exp-Golomb code of |r| (and its sign), the IntModel's shape.
+            let k = (64 - (r.unsigned_abs() + 1).leading_zeros()) as u64;
+            sum += 2 * k - 1 + (r != 0) as u64;
+            if sum >= bound {
+                return None;
+            }
+        }
+        Some(sum)
+    }
+}
+
+/// The cheapest prediction of a signal by [`Prediction::cost`] (a later candidate must be
+/// strictly cheaper), among those the version has. Order-1 residuals always fit in i32
+/// (samples are within ±2^29); another mode is taken only if all of its residuals fit too.
+pub fn choose_prediction(q: &[i32], minor: u8) -> Prediction {
+    let mut best = (Prediction::ORDER_1, Prediction::ORDER_1.cost(q, u64::MAX).unwrap_or(u64::MAX));
+    let mut consider = |mode: Prediction| {
+        if let Some(c) = mode.cost(q, best.1) {
+            best = (mode, c);
+        }
+    };
+    consider(Prediction { second_order: true, lag: Lag::None });
+    if minor >= 1 {
+        let frames = q.len() / 3;
+        for p in 2..=frames / 2 {
+            for lag in [Lag::Plain(p), Lag::Delta(p)] {
+                for second_order in [false, true] {
+                    consider(Prediction { second_order, lag });
+                }
+            }
+        }
+    }
+    best.0
+}
+
+struct SignalModels<'a> {
+    minor: u8,
+    order: &'a mut BitModel,
+    lag: &'a mut BitModel,
+    lag_delta: &'a mut BitModel,
+    period: &'a mut IntModel,
+}
+
+impl BasisModels {
+    /// The mode models and the residual model of one signal (`None`: the mean).
+    fn signal(&mut self, vector: Option<usize>) -> (SignalModels<'_>, [&mut IntModel; 2]) {
+        let residual = match vector {
+            None => [&mut self.mean, &mut self.lagged_mean],
+            Some(j) => [&mut self.vector[j.min(7)], &mut self.lagged_vector[j.min(7)]],
+        };
+        let modes = SignalModels {
+            minor: self.minor,
+            order: &mut self.order,
+            lag: &mut self.lag,
+            lag_delta: &mut self.lag_delta,
+            period: &mut self.period,
+        };
+        (modes, residual)
+    }
+}
+
+fn encode_signal(enc: &mut RangeEncoder, m: SignalModels, model: [&mut IntModel; 2], q: &[i32]) {
+    let mode = choose_prediction(q, m.minor);
+    enc.encode_bit(m.order, mode.second_order);
+    if m.minor >= 1 {
+        enc.encode_bit(m.lag, mode.lag != Lag::None);
+        if let Lag::Plain(p) | Lag::Delta(p) = mode.lag {
+            enc.encode_bit(m.lag_delta, matches!(mode.lag, Lag::Delta(_)));
+            m.period.encode_unsigned(enc, p as u32);
+        }
+    }
+    for i in 0..q.len() {
+        let (p, lagged) = mode.of(q, i);
+        model[lagged as usize].encode_signed(enc, (q[i] as i64 - p) as i32);
+    }
+}
+
+fn decode_signal(dec: &mut RangeDecoder, m: SignalModels, model: [&mut IntModel; 2], dim: usize) -> Result<Vec<i32>, String> {
+    let second_order = dec.decode_bit(m.order);
+    let lag = if m.minor >= 1 && dec.decode_bit(m.lag) {
+        let delta = dec.decode_bit(m.lag_delta);
+        let p = m.period.decode_unsigned(dec).ok_or("bad lag")? as usize;
+        if p == 0 || p >= dim / 3 {
+            return Err(format!("lag {p} frames outside 1 … {} (the segment's frames − 1)", (dim / 3).saturating_sub(1)));
+        }
+        if delta {
+            Lag::Delta(p)
+        } else {
+            Lag::Plain(p)
+        }
+    } else {
+        Lag::None
+    };
+    let mode = Prediction { second_order, lag };
+    let mut q: Vec<i32> = Vec::with_capacity(dim);
+    for i in 0..dim {
+        let (p, lagged) = mode.of(&q, i);
+        let r = model[lagged as usize].decode_signed(dec).ok_or("bad residual")? as i64;
+        q.push(i32::try_from(p + r).map_err(|_| "sample out of range")?);
+    }
+    Ok(q)
 }
 
 pub fn encode(enc: &mut RangeEncoder, m: &mut BasisModels, b: &QuantisedBasis) {
     m.count.encode_unsigned(enc, b.vectors.len() as u32);
-    encode_signal(enc, &mut m.order, &mut m.mean, &b.mean);
+    let (modes, model) = m.signal(None);
+    encode_signal(enc, modes, model, &b.mean);
     let mut previous = 0i32;
     for (j, v) in b.vectors.iter().enumerate() {
         m.exponent.encode_signed(enc, b.exponents[j] as i32 - previous);
         previous = b.exponents[j] as i32;
-        encode_signal(enc, &mut m.order, &mut m.vector[j.min(7)], v);
+        let (modes, model) = m.signal(Some(j));
+        encode_signal(enc, modes, model, v);
     }
 }
 
@@ -192,7 +328,8 @@ pub fn decode(dec: &mut RangeDecoder, m: &mut BasisModels, dim: usize, max_basis
     if n > max_basis || dec.overrun() {
         return Err(format!("basis size {n} exceeds the limit {max_basis} or the data"));
     }
-    let mean = decode_signal(dec, &mut m.order, &mut m.mean, dim).ok_or("bad mean trajectory")?;
+    let (modes, model) = m.signal(None);
+    let mean = decode_signal(dec, modes, model, dim).map_err(|e| format!("mean trajectory: {e}"))?;
     let mut exponents = Vec::with_capacity(n);
     let mut vectors = Vec::with_capacity(n);
     let mut previous = 0i64;
@@ -203,10 +340,87 @@ pub fn decode(dec: &mut RangeDecoder, m: &mut BasisModels, dim: usize, max_basis
         }
         previous = e;
         exponents.push(e as u32);
-        vectors.push(decode_signal(dec, &mut m.order, &mut m.vector[j.min(7)], dim).ok_or("bad basis vector")?);
+        let (modes, model) = m.signal(Some(j));
+        vectors.push(decode_signal(dec, modes, model, dim).map_err(|e| format!("basis vector {j}: {e}"))?);
         if dec.overrun() {
             return Err("basis data ends early".into());
         }
     }
     Ok(QuantisedBasis { mean, exponents, vectors })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn roundtrip(minor: u8, b: &QuantisedBasis) -> Result<QuantisedBasis, String> {
+        let mut enc = RangeEncoder::new();
+        encode(&mut enc, &mut BasisModels::for_minor(minor), b);
+        let bytes = enc.finish();
+        decode(&mut RangeDecoder::new(&bytes), &mut BasisModels::for_minor(minor), b.mean.len(), 8)
+    }
+
+    /// A trajectory of `frames` frames repeating every `period`, slightly perturbed.
+    fn periodic(frames: usize, period: usize, wobble: i32) -> Vec<i32> {
+        (0..3 * frames)
+            .map(|i| {
+                let (t, c) = (i / 3, i % 3);
+                let phase = (t % period) as f64 / period as f64 * std::f64::consts::TAU;
+                ((phase + c as f64).sin() * 5000.0) as i32 + if t >= period { wobble * (i as i32 % 3 - 1) } else { 0 }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn periodic_signals_take_their_lag_and_decode_exactly() {
+        let mean = periodic(48, 24, 0);
+        assert_eq!(choose_prediction(&mean, 1).lag, Lag::Plain(24));
+        assert_eq!(choose_prediction(&mean, 0).lag, Lag::None, "1.0 has no lag");
+        let b = QuantisedBasis { mean, exponents: vec![40, 44], vectors: vec![periodic(48, 24, 1), periodic(48, 16, 3)] };
+        for minor in [0, 1] {
+            assert_eq!(roundtrip(minor, &b).unwrap(), b);
+        }
+        let smaller = |minor: u8| {
+            let mut enc = RangeEncoder::new();
+            encode(&mut enc, &mut BasisModels::for_minor(minor), &b);
+            enc.finish().len()
+        };
+        assert!(smaller(1) * 3 < smaller(0) * 2, "{} against {}", smaller(1), smaller(0));
+    }
+
+    #[test]
+    fn extreme_samples_keep_to_modes_whose_residuals_fit() {
+        let big = (1 << 29) - 1;
+        let mean: Vec<i32> = (0..60).map(|i| if (i / 3) % 2 == 0 { big } else { -big }).collect();
+        let b = QuantisedBasis { mean, exponents: vec![], vectors: vec![] };
+        assert_eq!(roundtrip(1, &b).unwrap(), b);
+    }
+
+    /// A basis record whose mean trajectory claims lag `p`.
+    fn with_lag(p: u32, dim: usize) -> Result<QuantisedBasis, String> {
+        let mut enc = RangeEncoder::new();
+        let mut m = BasisModels::for_minor(1);
+        m.count.encode_unsigned(&mut enc, 0);
+        enc.encode_bit(&mut m.order, false);
+        enc.encode_bit(&mut m.lag, true);
+        enc.encode_bit(&mut m.lag_delta, false);
+        m.period.encode_unsigned(&mut enc, p);
+        for i in 0..dim {
+            let model = if i >= 3 * p as usize { &mut m.lagged_mean } else { &mut m.mean };
+            model.encode_signed(&mut enc, 1);
+        }
+        let bytes = enc.finish();
+        decode(&mut RangeDecoder::new(&bytes), &mut BasisModels::for_minor(1), dim, 8)
+    }
+
+    #[test]
+    fn lags_outside_the_segment_are_refused() {
+        for p in [0, 10, 11, 1000] {
+            let e = with_lag(p, 30).unwrap_err();
+            assert!(e.contains(&format!("lag {p} frames")), "{e}");
+        }
+        for p in [1, 9] {
+            assert_eq!(with_lag(p, 30).unwrap().mean.len(), 30);
+        }
+    }
 }

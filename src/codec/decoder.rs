@@ -106,7 +106,7 @@ pub fn decode_parts(bytes: &[u8], limits: &Limits) -> Result<(Parts, DecodeTimes
         *slot += (now - clock).as_secs_f64();
         clock = now;
     };
-    let sections = stream::parse(bytes)?;
+    let (minor, sections) = stream::parse_versioned(bytes)?;
     let head = expect(&sections, 0, tag::HEADER)?;
     let mut r = ByteReader::new(&head, "HEAD");
     let header = Header::read(&mut r)?;
@@ -207,7 +207,7 @@ pub fn decode_parts(bytes: &[u8], limits: &Limits) -> Result<(Parts, DecodeTimes
     let basis_section = expect(&sections, 4, tag::BASIS)?;
     let feature_section = expect(&sections, 5, tag::FEATURES)?;
     let mut basis_dec = RangeDecoder::new(basis_section.payload);
-    let mut basis_models = BasisModels::default();
+    let mut basis_models = BasisModels::for_minor(minor);
     let mut feature_dec = RangeDecoder::new(feature_section.payload);
     let mut feature_models = FeatureModels::default();
     let step = header.feature_step as f64;

@@ -11,7 +11,8 @@ use super::error::{CodecError, ErrorKind};
 
 pub const MAGIC: &[u8; 4] = b"CDYC";
 pub const VERSION_MAJOR: u8 = 1;
-pub const VERSION_MINOR: u8 = 0;
+/// 1.1: lag prediction of the basis signals (BASE); a 1.1 decoder decodes 1.0 too.
+pub const VERSION_MINOR: u8 = 1;
 const PREAMBLE: usize = 8;
 
 /// Section tags, in the order they appear.
@@ -67,6 +68,11 @@ pub struct Section<'a> {
 
 /// Splits a stream into its sections; checks magic, version and lengths.
 pub fn parse(bytes: &[u8]) -> Result<Vec<Section<'_>>, CodecError> {
+    parse_versioned(bytes).map(|(_, sections)| sections)
+}
+
+/// [`parse`], with the stream's minor version (where the formats of 1.0 and 1.1 differ).
+pub fn parse_versioned(bytes: &[u8]) -> Result<(u8, Vec<Section<'_>>), CodecError> {
     let err = |kind, offset| CodecError::new(kind, "preamble", offset);
     if bytes.len() < PREAMBLE {
         return Err(err(ErrorKind::Truncated { needed: PREAMBLE, available: bytes.len() }, 0));
@@ -101,7 +107,7 @@ pub fn parse(bytes: &[u8]) -> Result<Vec<Section<'_>>, CodecError> {
     if pos != bytes.len() {
         return Err(err(ErrorKind::TrailingBytes { count: bytes.len() - pos }, pos));
     }
-    Ok(sections)
+    Ok((minor, sections))
 }
 
 /// Reads little-endian fixed-width values from a section payload, with offsets in errors.
