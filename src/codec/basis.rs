@@ -198,42 +198,94 @@ impl Prediction {
         (p, false)
     }
 
-    /// The residuals' Exp-Golomb bits (a closer estimate of the coded size than the sum of
-    /// |r| that 1.0's encoder used: horse-gallop's basis 9,588 → 9,362 B), or `None` when a
-    /// residual would not fit in i32 or the cost reaches `bound` (the candidate to beat).
-    fn cost(self, q: &[i32], bound: u64) -> Option<u64> {
-        let mut sum = 0u64;
-        for i in 0..q.len() {
-            let r = q[i] as i64 - self.of(q, i).0;
-            i32::try_from(r).ok()?;
-            // Bits of the Exp-Golomb code of |r| (and its sign), the IntModel's shape.
-            let k = (64 - (r.unsigned_abs() + 1).leading_zeros()) as u64;
-            sum += 2 * k - 1 + (r != 0) as u64;
-            if sum >= bound {
-                return None;
-            }
-        }
-        Some(sum)
-    }
 }
 
-/// The cheapest prediction of a signal by [`Prediction::cost`] (a later candidate must be
+/// Estimated bits of residual `r`: its Exp-Golomb code (the IntModel's shape) and its sign. A
+/// closer estimate of the coded size than the sum of |r| that 1.0's encoder used
+/// (horse-gallop's basis 9,588 → 9,362 B).
+#[inline]
+fn bits(r: i64) -> u64 {
+    let k = (64 - (r.unsigned_abs() + 1).leading_zeros()) as u64;
+    2 * k - 1 + (r != 0) as u64
+}
+
+/// Bits of the samples before each index under order 1 or 2: `cost[i]` for samples `0..i`,
+/// valid for `i ≤` the returned bound (the first residual that does not fit in i32).
+fn order_costs(q: &[i32], second_order: bool) -> (Vec<u64>, usize) {
+    let mode = Prediction { second_order, lag: Lag::None };
+    let mut cost = Vec::with_capacity(q.len() + 1);
+    cost.push(0);
+    let mut sum = 0u64;
+    for i in 0..q.len() {
+        let r = q[i] as i64 - mode.of(q, i).0;
+        if i32::try_from(r).is_err() {
+            return (cost, i);
+        }
+        sum += bits(r);
+        cost.push(sum);
+    }
+    (cost, q.len())
+}
+
+/// Bits of the samples from frame P on under `lag`, or `None` when a residual does not fit in
+/// i32 or the bits reach `bound`. Plain loops per kind (this search is most of the encoder's
+/// basis time: pcow tries 400 lag modes per signal).
+fn lag_cost(q: &[i32], lag: Lag, bound: u64) -> Option<u64> {
+    let (s, delta) = match lag {
+        Lag::Plain(p) => (3 * p, false),
+        Lag::Delta(p) => (3 * p, true),
+        Lag::None => return Some(0),
+    };
+    // The residuals a frame at a time, checked against the bound after each frame.
+    let residual = |i: usize| {
+        let p = q[i - s] as i64 + if delta && i >= s + 3 { q[i - 3] as i64 - q[i - s - 3] as i64 } else { 0 };
+        q[i] as i64 - p
+    };
+    let mut sum = 0u64;
+    let mut i = s;
+    while i < q.len() {
+        let end = (i + 3).min(q.len());
+        let mut fits = true;
+        for j in i..end {
+            let r = residual(j);
+            fits &= i32::try_from(r).is_ok();
+            sum += bits(r);
+        }
+        if !fits || sum >= bound {
+            return None;
+        }
+        i = end;
+    }
+    Some(sum)
+}
+
+/// The cheapest prediction of a signal by estimated bits ([`bits`]; a later candidate must be
 /// strictly cheaper), among those the version has. Order-1 residuals always fit in i32
 /// (samples are within ±2^29); another mode is taken only if all of its residuals fit too.
+/// The order serves the frames before the lag, so each lag's cost is its own part plus the
+/// cheaper order's prefix, both computed once.
 pub fn choose_prediction(q: &[i32], minor: u8) -> Prediction {
-    let mut best = (Prediction::ORDER_1, Prediction::ORDER_1.cost(q, u64::MAX).unwrap_or(u64::MAX));
-    let mut consider = |mode: Prediction| {
-        if let Some(c) = mode.cost(q, best.1) {
-            best = (mode, c);
-        }
-    };
-    consider(Prediction { second_order: true, lag: Lag::None });
+    let (first, _) = order_costs(q, false);
+    let (second, second_fits) = order_costs(q, true);
+    let n = q.len();
+    let mut best = (Prediction::ORDER_1, first[n]);
+    if second_fits == n && second[n] < best.1 {
+        best = (Prediction { second_order: true, lag: Lag::None }, second[n]);
+    }
     if minor >= 1 {
-        let frames = q.len() / 3;
+        let frames = n / 3;
         for p in 2..=frames / 2 {
+            let s = 3 * p;
+            let prefix = [Some(first[s]), (s <= second_fits).then(|| second[s])];
+            let cheapest = prefix.iter().flatten().min().copied().unwrap_or(u64::MAX);
             for lag in [Lag::Plain(p), Lag::Delta(p)] {
-                for second_order in [false, true] {
-                    consider(Prediction { second_order, lag });
+                let Some(tail) = lag_cost(q, lag, best.1.saturating_sub(cheapest)) else { continue };
+                for (o, head) in prefix.iter().enumerate() {
+                    if let Some(c) = head.map(|h| h + tail) {
+                        if c < best.1 {
+                            best = (Prediction { second_order: o == 1, lag }, c);
+                        }
+                    }
                 }
             }
         }
@@ -267,8 +319,7 @@ impl BasisModels {
     }
 }
 
-fn encode_signal(enc: &mut RangeEncoder, m: SignalModels, model: [&mut IntModel; 2], q: &[i32]) {
-    let mode = choose_prediction(q, m.minor);
+fn encode_signal(enc: &mut RangeEncoder, m: SignalModels, model: [&mut IntModel; 2], q: &[i32], mode: Prediction) {
     enc.encode_bit(m.order, mode.second_order);
     if m.minor >= 1 {
         enc.encode_bit(m.lag, mode.lag != Lag::None);
@@ -310,15 +361,20 @@ fn decode_signal(dec: &mut RangeDecoder, m: SignalModels, model: [&mut IntModel;
 }
 
 pub fn encode(enc: &mut RangeEncoder, m: &mut BasisModels, b: &QuantisedBasis) {
+    use rayon::prelude::*;
+    // The lag search is the costly part and each signal's own: in parallel, then coded in order.
+    let signals: Vec<&[i32]> = std::iter::once(&b.mean).chain(&b.vectors).map(|v| v.as_slice()).collect();
+    let minor = m.minor;
+    let chosen: Vec<Prediction> = signals.par_iter().map(|q| choose_prediction(q, minor)).collect();
     m.count.encode_unsigned(enc, b.vectors.len() as u32);
     let (modes, model) = m.signal(None);
-    encode_signal(enc, modes, model, &b.mean);
+    encode_signal(enc, modes, model, &b.mean, chosen[0]);
     let mut previous = 0i32;
     for (j, v) in b.vectors.iter().enumerate() {
         m.exponent.encode_signed(enc, b.exponents[j] as i32 - previous);
         previous = b.exponents[j] as i32;
         let (modes, model) = m.signal(Some(j));
-        encode_signal(enc, modes, model, v);
+        encode_signal(enc, modes, model, v, chosen[j + 1]);
     }
 }
 
