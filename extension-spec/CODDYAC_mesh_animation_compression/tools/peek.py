@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Independent decoder of a Coddyac 1.0 stream, written from Appendix A of the README only.
+"""Independent decoder of a Coddyac 1.0 or 1.1 stream, written from Appendix A of the README only.
 
 Usage: peek.py FILE.glb|STREAM.cdyc [--positions OUT.json] [--compare DECODED.glb]
 Decodes the first stream of the first primitive that carries the extension and prints the
@@ -249,7 +249,8 @@ def glb_stream(path):
 
 
 def decode(s, log):
-    assert s[:4] == b"CDYC" and s[4] == 1 and s[5] == 0, "magic/version"
+    assert s[:4] == b"CDYC" and s[4] == 1 and s[5] <= 1, "magic/version"
+    minor = s[5]
     pos, secs = 8, {}
     for _ in range(s[6]):
         tag = s[pos:pos + 4].decode(); n = struct.unpack("<I", s[pos + 4:pos + 8])[0]
@@ -474,15 +475,29 @@ def decode(s, log):
     # A.9 / A.10 per segment
     brd, frd = RD(secs["BASE"]), RD(secs["FEAT"])
     m_count, m_exp, m_mean, m_order, m_vec = Int(), Int(), Int(), Bit(), [Int() for _ in range(8)]
+    m_lag, m_lag_delta, m_period = Bit(), Bit(), Int()  # 1.1
+    m_lagged_mean, m_lagged_vec = Int(), [Int() for _ in range(8)]
     feat = [Int() for _ in range(48)]
     positions = [[None] * V for _ in range(F)]
     all_n = []
 
-    def signal(m, D):
+    def signal(m, ml, D):
         second = brd.bit(m_order); q = []
+        lag, delta, P = minor >= 1 and brd.bit(m_lag), 0, 0
+        if lag:
+            delta = brd.bit(m_lag_delta); P = m_period.u(brd)
+            assert 1 <= P < D // 3, "lag"
         for i in range(D):
-            r = m.s(brd)
-            p = 2 * q[i - 3] - q[i - 6] if second and i >= 6 else (q[i - 3] if i >= 3 else 0)
+            model = m
+            if lag and not delta and i >= 3 * P:
+                model = ml; p = q[i - 3 * P]
+            elif lag and delta and i >= 3 * P + 3:
+                p = q[i - 3 * P] + q[i - 3] - q[i - 3 * P - 3]
+            elif lag and delta and i >= 3 * P:
+                p = q[i - 3 * P]
+            else:
+                p = 2 * q[i - 3] - q[i - 6] if second and i >= 6 else (q[i - 3] if i >= 3 else 0)
+            r = model.s(brd)
             assert -(1 << 31) <= p + r < (1 << 31), "sample outside i32"
             q.append(p + r)
         return q
@@ -493,11 +508,11 @@ def decode(s, log):
         for c in range(K):
             N = m_count.u(brd); assert N <= min(D, 12288)
             mstep = steps[c] / math.sqrt(D)
-            mean = [x * mstep for x in signal(m_mean, D)]
+            mean = [x * mstep for x in signal(m_mean, m_lagged_mean, D)]
             e_prev, E = 0, []
             for j in range(N):
                 e = e_prev + m_exp.s(brd); assert 0 <= e <= 128; e_prev = e
-                E.append([x * math.exp2(-e / 4) for x in signal(m_vec[min(j, 7)], D)])
+                E.append([x * math.exp2(-e / 4) for x in signal(m_vec[min(j, 7)], m_lagged_vec[min(j, 7)], D)])
             P = projector(E, N, D)
             bases.append((mean, E, P))
         all_n.append([len(b[1]) for b in bases])
