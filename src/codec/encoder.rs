@@ -243,7 +243,11 @@ impl<'a> Prepared<'a> {
                         // Rate control's first steps go to finer errors: room for a quarter of
                         // this one (a finer one computes the directions again).
                         let n = rows.len() / dim.max(1);
-                        d.keep(if spare { taken.max(d.estimated_count(n, edge_length, params.pca_error / 4.0)) + 8 } else { taken });
+                        if spare {
+                            d.reserve(taken.max(d.estimated_count(n, edge_length, params.pca_error / 4.0)) + 8);
+                        } else {
+                            d.keep(taken);
+                        }
                         d
                     })
                     .collect()

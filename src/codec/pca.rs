@@ -63,6 +63,8 @@ struct ErrorCurve {
     /// How many vectors the last truncation took, and the most any took.
     last: usize,
     most: usize,
+    /// Directions [`Decomposition::reserve`] asked to keep.
+    room: usize,
 }
 
 /// The decomposition of `rows` (n × D row-major) into at most `max_basis` directions.
@@ -121,9 +123,15 @@ impl Decomposition {
     /// best shape's analysis, which the search comes back to near its last threshold).
     pub fn release(&self, spare: bool) {
         let curve = lock(&self.curve);
-        let keep = if spare { curve.most + 8 } else { curve.last + curve.last / 2 + 8 };
+        let keep = if spare { (curve.most + 8).max(curve.room) } else { curve.last + curve.last / 2 + 8 };
         drop(curve);
         self.keep(keep);
+    }
+
+    /// Keeps the first `count` directions, also through later releases with spare.
+    pub fn reserve(&self, count: usize) {
+        lock(&self.curve).room = count;
+        self.keep(count);
     }
 
     /// Drops the directions beyond the first `count`.
@@ -516,6 +524,15 @@ mod tests {
         d.release(false);
         let last = loose.basis.ncols();
         assert_eq!(lock(&d.held).ncols(), (last + last / 2 + 8).min(tight.basis.ncols() + 8).min(40));
+        // Room reserved stays through releases with spare, not through one without.
+        let r = decompose(&rows, dim, 40);
+        let first = r.truncate(&rows, 0.5, 0.05).basis.ncols();
+        r.reserve(first + 20);
+        r.truncate(&rows, 0.5, 0.05);
+        r.release(true);
+        assert_eq!(lock(&r.held).ncols(), (first + 20).min(40));
+        r.release(false);
+        assert_eq!(lock(&r.held).ncols(), (first + first / 2 + 8).min(first + 20).min(40));
     }
 
     #[test]
