@@ -198,6 +198,13 @@ impl Decomposition {
             while y.len() < end {
                 y.push(coefficients(rows, &self.mean, &held.column(y.len())));
             }
+            // Each row's coefficients side by side, for the chains' inner loop.
+            let mut by_row = vec![0f64; n * end];
+            for (j, yj) in y.iter().take(end).enumerate() {
+                for (i, &c) in yj.iter().enumerate() {
+                    by_row[i * end + j] = c;
+                }
+            }
             let mut sums = vec![0f64; end];
             let mut e = vec![0f64; end];
             for d in 0..dim {
@@ -205,11 +212,11 @@ impl Decomposition {
                     *x = held[(d, j)];
                 }
                 let m = self.mean[d];
-                for i in 0..n {
+                for (i, yi) in by_row.chunks_exact(end).enumerate() {
                     let mut r = rows[i * dim + d] as f64 - m;
-                    for j in 0..end {
-                        r -= y[j][i] * e[j];
-                        sums[j] += r.abs();
+                    for ((&c, &ej), sum) in yi.iter().zip(&e).zip(sums.iter_mut()) {
+                        r -= c * ej;
+                        *sum += r.abs();
                     }
                 }
             }
