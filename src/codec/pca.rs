@@ -145,8 +145,7 @@ impl Decomposition {
     /// How many vectors the eigenvalues say an error of `threshold` takes, for `n` rows: the
     /// mean absolute residual is about 0.8 of its root mean square (cheap: no pass over the rows).
     pub fn estimated_count(&self, n: usize, edge_length: f64, threshold: f64) -> usize {
-        let top = self.values.first().copied().unwrap_or(0.0).max(1e-300);
-        let usable = self.values.iter().position(|&v| v <= RANK_TOLERANCE * top).unwrap_or(self.values.len());
+        let usable = self.usable();
         let size = (n * self.dim).max(1) as f64;
         let error = |tail: f64| 0.8 * (tail.max(0.0) / size).sqrt() / edge_length.max(f64::MIN_POSITIVE);
         let mut tail: f64 = self.values[..usable].iter().sum();
@@ -156,6 +155,13 @@ impl Decomposition {
             count += 1;
         }
         count
+    }
+
+    /// The directions before the rank: beyond it, eigenvalues are rounding noise and no
+    /// vector there is taken.
+    fn usable(&self) -> usize {
+        let top = self.values.first().copied().unwrap_or(0.0).max(1e-300);
+        self.values.iter().position(|&v| v <= RANK_TOLERANCE * top).unwrap_or(self.values.len())
     }
 
     /// Makes sure the first `count` directions are held, computing them again if released.
@@ -180,9 +186,7 @@ impl Decomposition {
         let dim = self.dim;
         let n = rows.len() / dim;
         let scale = 1.0 / (curve.edge_length.max(f64::MIN_POSITIVE) * (n * dim).max(1) as f64);
-        // Beyond the rank, eigenvalues are rounding noise: no vector there is taken.
-        let top = self.values.first().copied().unwrap_or(0.0).max(1e-300);
-        let usable = self.values.iter().position(|&v| v <= RANK_TOLERANCE * top).unwrap_or(self.values.len());
+        let usable = self.usable();
         let mut known = curve.errors.len() - 1;
         let mut y: Vec<Vec<f64>> = Vec::new();
         while known < usable {
