@@ -186,8 +186,8 @@ impl<'a> Prepared<'a> {
     }
 
     /// [`Prepared::analyse`]. Each decomposition keeps the directions that `params.pca_error`
-    /// takes, and with `spare` as many again (rate control moves the error around it; one
-    /// encode keeps none spare).
+    /// takes; with `spare` (rate control, which moves the error around it) it reserves those
+    /// a quarter of that error takes, and releases keep spare (see [`Decomposition::release`]).
     pub(crate) fn analyse_for(&self, params: &Params, spare: bool) -> Analysis<'_, 'a> {
         let (anim, source, f) = (self.anim, &self.source, self.anim.frame_count);
         let coded = self.conn.coded_vertex_count();

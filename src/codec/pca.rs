@@ -251,11 +251,6 @@ fn mean_trajectory(rows: &[f32], dim: usize) -> Vec<f64> {
     mean
 }
 
-/// S as an n × D matrix (one centred trajectory per row).
-fn centred(rows: &[f32], dim: usize, mean: &[f64]) -> DMatrix<f64> {
-    DMatrix::from_fn(rows.len() / dim, dim, |i, d| rows[i * dim + d] as f64 - mean[d])
-}
-
 /// Equation 3 with no basis vector: the error of the mean trajectory alone.
 fn centred_error(rows: &[f32], dim: usize, mean: &[f64], edge_length: f64) -> f64 {
     let n = rows.len() / dim;
@@ -271,7 +266,7 @@ fn centred_error(rows: &[f32], dim: usize, mean: &[f64], edge_length: f64) -> f6
 }
 
 /// S·e for S the rows centred on `mean`: each coefficient summed over D in order (the
-/// order, and the centring, of S·e over [`centred`]'s matrix, so the same bits).
+/// order, and the centring, of S·e over S as an f64 matrix, so the same bits).
 fn coefficients(rows: &[f32], mean: &[f64], e: &nalgebra::DVectorView<f64>) -> Vec<f64> {
     rows.chunks_exact(mean.len().max(1))
         .map(|row| {
@@ -301,8 +296,9 @@ fn principal_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize) -> (Ve
         let vecs = DMatrix::from_fn(dim, vals.len(), |d, j| eig.eigenvectors[(d, order[j])]);
         (vals, vecs)
     } else {
-        let s = centred(rows, dim, mean);
-        let g = gram(&s.transpose());
+        // Sᵀ (D × n, column r the centred row r), made once: SSᵀ and Sᵀu read it.
+        let st = DMatrix::from_fn(dim, n, |d, r| rows[r * dim + d] as f64 - mean[d]);
+        let g = gram(&st);
         let eig = SymmetricEigen::new(g);
         let order = descending(&eig.eigenvalues);
         let mut vals = Vec::new();
@@ -315,7 +311,7 @@ fn principal_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize) -> (Ve
                 break;
             }
             let u = eig.eigenvectors.column(i);
-            let mut v = DVector::from_fn(dim, |d, _| (0..n).fold(0.0, |acc, r| acc + s[(r, d)] * u[r]));
+            let mut v = DVector::from_fn(dim, |d, _| (0..n).fold(0.0, |acc, r| acc + st[(d, r)] * u[r]));
             // Re-orthogonalise against the vectors already taken (rounding in Sᵀu).
             for c in &cols {
                 let dot = c.dot(&v);
@@ -432,6 +428,11 @@ fn descending(v: &DVector<f64>) -> Vec<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// S as an n × D matrix (one centred trajectory per row): the encoder no longer makes it.
+    fn centred(rows: &[f32], dim: usize, mean: &[f64]) -> DMatrix<f64> {
+        DMatrix::from_fn(rows.len() / dim, dim, |i, d| rows[i * dim + d] as f64 - mean[d])
+    }
 
     #[test]
     fn rank_two_data_needs_two_vectors() {
