@@ -17,6 +17,9 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
+/// What encoding one input gave: (output path, bytes written, item reports), or the error.
+type EncodeOutcome = std::result::Result<(PathBuf, u64, Vec<ItemReport>), String>;
+
 #[derive(Parser)]
 #[command(name = "coddyac", version, about = "Compress animated triangle meshes in glTF with clustered Coddyac and mesh deblocking.",
     long_about = "Compress animated triangle meshes in glTF (morph-target, skinned, per-frame and flipbook animations, \
@@ -514,7 +517,7 @@ fn run(command: Command) -> Result<()> {
             }
             let opts = read.options();
             let pb = progress(inputs.len() as u64, "encoding");
-            let results: Vec<(PathBuf, std::result::Result<(PathBuf, u64, Vec<ItemReport>), String>)> = inputs
+            let results: Vec<(PathBuf, EncodeOutcome)> = inputs
                 .par_iter()
                 .map(|input| {
                     let out = if many {

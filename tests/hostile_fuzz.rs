@@ -12,7 +12,10 @@ use coddyac::gltf::{self, Document, ReadOptions};
 use coddyac::pipeline::{self, Loaded};
 use std::path::{Path, PathBuf};
 
-const TARGETS: [(&str, fn(&[u8])); 4] = [
+/// A fuzz target: its name and its check.
+type Target = (&'static str, fn(&[u8]));
+
+const TARGETS: [Target; 4] = [
     ("stream_decode", checks::stream_decode),
     ("gltf_read", checks::gltf_read),
     ("decode_path", checks::decode_path),

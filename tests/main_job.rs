@@ -22,6 +22,8 @@ fn same_bits(a: &[f32], b: &[f32]) -> bool {
 
 /// KG from its definition (shared/docs/metrics.md), a plain loop in f64:
 /// 100 · ‖A − Ã‖_F / ‖A − E(A)‖_F with E(A) the per-frame centroid of the original.
+// Index loops on purpose: they read as the formula does.
+#[allow(clippy::needless_range_loop)]
 fn naive_kg(a: &Animation, b: &Animation) -> f64 {
     assert_eq!((a.vertex_count, a.frame_count), (b.vertex_count, b.frame_count));
     let (v, f) = (a.vertex_count, a.frame_count);

@@ -79,8 +79,8 @@ pub struct Prepared<'a> {
 /// coders on the same symbols (`examples/entropy_compare.rs`).
 pub type SectionRecordings = Vec<(&'static str, Recording)>;
 
-/// [`encode`], also returning what the range encoders of the connectivity, labels, basis and
-/// features sections coded. The stream is the same bytes.
+/// [`encode_with_report`](super::encode_with_report), also returning what the range encoders
+/// of the connectivity, labels, basis and features sections coded. The stream is the same bytes.
 pub fn encode_recorded(anim: &Animation, params: &Params) -> Result<(Encoded, SectionRecordings), CodecError> {
     check_params(params)?;
     let prepared = prepare_with(anim, true)?;
@@ -299,7 +299,8 @@ impl Analysis<'_, '_> {
     }
 
     /// Quantises and codes everything with `params`' PCA error and bits: the same bytes as
-    /// [`encode`] with `params` (which [`Analysis::serves`] must accept).
+    /// [`encode_with_report`](super::encode_with_report) with `params` (which
+    /// [`Analysis::serves`] must accept).
     pub fn finish(&self, params: &Params) -> Result<Encoded, CodecError> {
         self.finish_inner(params, None, false).map(|(e, _, _)| e)
     }

@@ -340,9 +340,9 @@ mod tests {
             for &kk in m {
                 let c: Vec<f64> = features[kk].iter().map(|&q| q as f64 * step).collect();
                 let mut t = b.mean.clone();
-                for j in 0..n {
+                for (j, &cj) in c.iter().enumerate().take(n) {
                     for (x, e) in t.iter_mut().zip(b.basis.column(j).iter()) {
-                        *x += c[j] * e;
+                        *x += cj * e;
                     }
                 }
                 for (s, fr) in range.clone().enumerate() {

@@ -318,6 +318,8 @@ fn principal_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize) -> (Ve
                 v -= c * dot;
             }
             let norm = v.norm();
+            // Also stops on a NaN norm (which `norm <= 0.0` would let through).
+            #[allow(clippy::neg_cmp_op_on_partial_ord)]
             if !(norm > 0.0) {
                 break;
             }

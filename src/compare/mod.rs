@@ -5,7 +5,7 @@
 //! vertex correspondence where the codec reorders or merges vertices, see [`nearest`]) and to
 //! world space (the node's global transform, applied to the original too), then measured with
 //! the project's KG and STED ([`crate::metrics`]). Outputs: `points.csv`, `points.json`,
-//! `rd_sted.svg/png`, `rd_kg.svg/png` and `report.md` (see [`report`], [`chart`]).
+//! `rd_sted.svg/png`, `rd_kg.svg/png` and `report.md` (written by the `report` and `chart` modules).
 
 mod chart;
 pub(crate) mod draco;

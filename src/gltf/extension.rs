@@ -114,7 +114,7 @@ pub fn locate(doc: &Document, items: &[(AnimationRef, Animation)]) -> Result<Vec
     Ok(out)
 }
 
-fn accessor_mut<'a>(doc: &'a mut Document, i: usize) -> &'a mut Map<String, Value> {
+fn accessor_mut(doc: &mut Document, i: usize) -> &mut Map<String, Value> {
     doc.list_mut("accessors")[i].as_object_mut().expect("accessor is an object")
 }
 
