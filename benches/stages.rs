@@ -157,7 +157,7 @@ fn stages(c: &mut Criterion) {
                 })
             });
             let pcas: Vec<_> = cluster_rows.iter().map(|r| pca::cluster_pca(r, seg_dim, edge, params.pca_error, params.max_basis)).collect();
-            let quantised: Vec<_> = pcas.iter().map(|p| basis::quantise(p, params.basis_bits, 1e-4).unwrap()).collect();
+            let quantised: Vec<_> = pcas.iter().map(|p| basis::quantise(p, &params, 1e-4).unwrap()).collect();
             g.bench_function("basis_coding", |b| {
                 b.iter(|| {
                     let mut enc = RangeEncoder::new();

@@ -10,6 +10,7 @@
 
 use super::entropy::{BitModel, IntModel, RangeDecoder, RangeEncoder};
 use super::pca::ClusterPca;
+use super::params::Params;
 use nalgebra::DMatrix;
 
 /// Largest step exponent (step 2^-32).
@@ -43,13 +44,14 @@ pub fn step_of(exponent: u32) -> f64 {
 /// Quantises one cluster's PCA.
 /// Quantises one cluster's PCA; `None` when a value would not fit the wire range
 /// (coordinates very far from the origin at a very fine step).
-pub fn quantise(pca: &ClusterPca, basis_bits: u8, mean_step: f64) -> Option<QuantisedBasis> {
+pub fn quantise(pca: &ClusterPca, params: &Params, mean_step: f64) -> Option<QuantisedBasis> {
     if pca.mean.iter().any(|&m| (m / mean_step).abs() > MAX_SAMPLE) {
         return None;
     }
     let mean = pca.mean.iter().map(|&m| quantise_value(m, mean_step)).collect();
     let first = pca.coefficient_rms.first().copied().unwrap_or(1.0);
-    let e0 = 4.0 * basis_bits as f64;
+    // The stream carries each exponent (in quarter bits): the basis bits may have quarters too.
+    let e0 = 4.0 * params.basis_step_bits();
     let mut exponents = Vec::new();
     let mut vectors = Vec::new();
     for (j, col) in pca.basis.column_iter().enumerate() {

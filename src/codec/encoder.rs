@@ -334,7 +334,7 @@ impl Analysis<'_, '_> {
         let (labels, k) = (&self.labels, self.k);
         // The decoder reads the step as f32 and refuses zero: a tiny (or zero, all vertices at one
         // point) diagonal must not underflow to 0 in f32.
-        let feature_step = (p.diagonal / (params.feature_bits as f64).exp2()).max(f32::MIN_POSITIVE as f64);
+        let feature_step = (p.diagonal / params.feature_step_bits().exp2()).max(f32::MIN_POSITIVE as f64);
         let feature_step = feature_step as f32 as f64;
         let steps = super::cluster_steps(feature_step, &self.exponents);
 
@@ -355,7 +355,7 @@ impl Analysis<'_, '_> {
                     let mean_step = step / (dim as f64).sqrt();
                     let pca = dec.truncate(&p.cluster_rows(m, range.clone()), p.edge_length, params.pca_error);
                     dec.release(self.spare);
-                    basis::quantise(&pca, params.basis_bits, mean_step)
+                    basis::quantise(&pca, params, mean_step)
                 })
                 .collect();
             let quantised = quantised.ok_or_else(|| {
@@ -492,6 +492,9 @@ fn check_params(p: &Params) -> Result<(), CodecError> {
     }
     if !(1..=24).contains(&p.feature_bits) || !(1..=24).contains(&p.basis_bits) {
         return bad(format!("quantisation bits (feature {}, basis {}) must be in 1..=24", p.feature_bits, p.basis_bits));
+    }
+    if !(-3..=3).contains(&p.feature_quarters) || !(-3..=3).contains(&p.basis_quarters) {
+        return bad(format!("quarter bits (feature {}, basis {}) must be in -3..=3", p.feature_quarters, p.basis_quarters));
     }
     if p.segment_frames == 0 || p.segment_frames > super::MAX_SEGMENT_FRAMES as usize {
         return bad(format!("segment length {} must be in 1..={}", p.segment_frames, super::MAX_SEGMENT_FRAMES));

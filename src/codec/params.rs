@@ -13,10 +13,17 @@ pub struct Params {
     pub clusters: usize,
     /// Feature-vector quantisation: step = bounding-box diagonal / 2^bits.
     pub feature_bits: u8,
+    /// Quarter bits added to `feature_bits` (step = diagonal / 2^(bits + quarters/4)): the
+    /// stream carries the step itself, so rate control may place it between whole bits.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub feature_quarters: i8,
     /// Basis quantisation: the most important basis vector of a cluster is quantised with
     /// step 2^-bits; less important ones with coarser steps in proportion to their
     /// coefficients' spread, so that each contributes alike to the error.
     pub basis_bits: u8,
+    /// Quarter bits added to `basis_bits` (each vector's step exponent is in quarter bits).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub basis_quarters: i8,
     /// Longest segment, in frames; longer clips are cut and coded one segment after another.
     pub segment_frames: usize,
     /// Upper bound on the basis size of any cluster.
@@ -31,6 +38,10 @@ pub struct Params {
     /// the codec's doing (it keeps any order it is given): `pipeline::encode` applies it to
     /// the whole primitive (every attribute and the indices) before encoding.
     pub reorder_vertices: bool,
+}
+
+fn is_zero(x: &i8) -> bool {
+    *x == 0
 }
 
 /// Named settings for `--quality`.
@@ -63,13 +74,27 @@ impl Params {
     }
 }
 
+impl Params {
+    /// The basis bits, quarters included.
+    pub fn basis_step_bits(&self) -> f64 {
+        self.basis_bits as f64 + self.basis_quarters as f64 / 4.0
+    }
+
+    /// The feature step's bits, quarters included.
+    pub fn feature_step_bits(&self) -> f64 {
+        self.feature_bits as f64 + self.feature_quarters as f64 / 4.0
+    }
+}
+
 impl Default for Params {
     fn default() -> Self {
         Params {
             pca_error: 0.02,
             clusters: 24,
             feature_bits: 11,
+            feature_quarters: 0,
             basis_bits: 11,
+            basis_quarters: 0,
             segment_frames: 256,
             max_basis: 200,
             edge_adaptive_steps: true,

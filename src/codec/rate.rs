@@ -122,20 +122,26 @@ pub enum RateError {
 /// Range of the PCA error the search moves in (equation 3, in mean edge lengths).
 const ERROR_MIN: f64 = 1e-4;
 const ERROR_MAX: f64 = 2.0;
-/// Feature bits the search moves in.
-const BITS_MIN: i32 = 4;
-const BITS_MAX: i32 = 18;
+/// Feature bits the search moves in, in quarter bits.
+const BITS_MIN: i32 = 4 * 4;
+const BITS_MAX: i32 = 18 * 4;
+/// Basis bits minus feature bits, in quarter bits.
+const DELTA_MIN: i32 = -4 * 4;
+const DELTA_MAX: i32 = 3 * 4;
 /// Steps along the PCA error for one shape at most.
-const ERROR_STEPS: usize = 4;
+const ERROR_STEPS: usize = 5;
 /// A measure whose slope against the error falls under this fraction of the first guess
 /// is saturating (the other bits bound it): the error alone will not reach the target.
 const SATURATION: f64 = 0.35;
 /// The search's budget, in trials; a clustering and PCA for another cluster count costs
 /// [`ANALYSIS_COST`] trials (about its time against a trial's).
-const MAX_TRIALS: usize = 16;
+const MAX_TRIALS: usize = 44;
 const ANALYSIS_COST: usize = 2;
 /// Close enough: the targeted measure within this fraction under the target.
-const TOLERANCE: f64 = 0.03;
+const TOLERANCE: f64 = 0.012;
+/// A shape's solve stops at a feasible trial this near the boundary (ln units) that does no
+/// better than the best trial so far.
+const NEAR: f64 = 0.05;
 /// A move must win by this fraction to be kept (below it, trial noise decides).
 const MIN_GAIN: f64 = 0.003;
 /// Feasibility keeps this relative margin under an error target, so that the figures of
@@ -149,18 +155,22 @@ const SLOPE_ERROR: f64 = 0.45;
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct Shape {
     clusters: usize,
-    feature_bits: i32,
-    /// Basis bits minus feature bits.
-    delta: i32,
+    /// Feature bits, in quarter bits (the stream carries the step itself).
+    feature_q: i32,
+    /// Basis bits minus feature bits, in quarter bits.
+    delta_q: i32,
 }
 
 impl Shape {
     fn params(&self, pca_error: f64, base: &Params) -> Params {
+        let basis_q = (self.feature_q + self.delta_q).clamp(4, 96);
         Params {
             pca_error,
             clusters: self.clusters,
-            feature_bits: self.feature_bits as u8,
-            basis_bits: (self.feature_bits + self.delta).clamp(1, 24) as u8,
+            feature_bits: self.feature_q.div_euclid(4) as u8,
+            feature_quarters: self.feature_q.rem_euclid(4) as i8,
+            basis_bits: basis_q.div_euclid(4) as u8,
+            basis_quarters: basis_q.rem_euclid(4) as i8,
             ..base.clone()
         }
     }
@@ -231,6 +241,7 @@ pub fn search(anim: &Animation, options: &RateOptions) -> Result<RateOutcome, Ra
         encoded: Vec::new(),
         solved: Vec::new(),
         slope: None,
+        incumbent: None,
     };
     s.run()
 }
@@ -263,19 +274,21 @@ struct Search<'s, 'a> {
     solved: Vec<Shape>,
     /// The last slope of ln(measure) against ln(error) measured.
     slope: Option<f64>,
+    /// The best trial so far, once the moves begin.
+    incumbent: Option<usize>,
 }
 
 impl<'s, 'a> Search<'s, 'a> {
     fn run(&mut self) -> Result<RateOutcome, RateError> {
         let base = &self.options.base;
-        let mut shape = Shape { clusters: base.clusters, feature_bits: 11, delta: 0 };
+        let mut shape = Shape { clusters: base.clusters, feature_q: 4 * 11, delta_q: 0 };
         let mut error = paired_error(11);
         // First the feature bits: step them until the target lies inside the PCA error's
         // range, solving for the error at each.
         let mut best = None;
         let mut tried_bits = Vec::new();
         while best.is_none() && self.spent() < MAX_TRIALS {
-            tried_bits.push(shape.feature_bits);
+            tried_bits.push(shape.feature_q);
             let (found, side) = self.solve(shape, error, "feature bits")?;
             if found.is_some() {
                 best = found;
@@ -284,56 +297,103 @@ impl<'s, 'a> Search<'s, 'a> {
             }
             // Not reachable with these bits: finer bits for an error target, coarser for bpfv.
             let step = match side {
-                Side::NeedsFiner => 1,
-                Side::NeedsCoarser => -1,
+                Side::NeedsFiner => 4,
+                Side::NeedsCoarser => -4,
                 Side::Unknown => break,
             };
-            let next = shape.feature_bits + step;
+            let next = shape.feature_q + step;
             if !(BITS_MIN..=BITS_MAX).contains(&next) || tried_bits.contains(&next) {
                 break;
             }
-            error = paired_error(next as u8);
-            shape.feature_bits = next;
+            error = paired_error((next / 4) as u8);
+            shape.feature_q = next;
         }
         if let Some(mut b) = best {
             // Then the shape, move by move, each with the PCA error solved again; a kept
-            // move is tried again in the same direction, and the passes repeat while they gain.
+            // move is tried again in the same direction, and the passes repeat while they
+            // gain. Whole bits and cluster counts ×2 first, then the steps between them
+            // (the stream carries every step, so quarter bits cost nothing on the wire:
+            // horse-gallop's best point at Draco's STED has 10¼ feature bits and 32 clusters).
             let most = (super::MAX_CLUSTERS as usize).min(self.anim.vertex_count.max(1));
             let fixed_clusters = self.options.fixed_clusters;
-            let mut moves: Vec<(&str, Box<dyn Fn(Shape) -> Option<Shape>>)> = vec![
-                ("feature bits +1", Box::new(|s: Shape| (s.feature_bits < BITS_MAX).then_some(Shape { feature_bits: s.feature_bits + 1, ..s }))),
-                ("feature bits −1", Box::new(|s: Shape| (s.feature_bits > BITS_MIN).then_some(Shape { feature_bits: s.feature_bits - 1, ..s }))),
-                ("clusters ×2", Box::new(move |s: Shape| (!fixed_clusters && s.clusters * 2 <= most).then_some(Shape { clusters: s.clusters * 2, ..s }))),
-                ("clusters ×0.5", Box::new(move |s: Shape| (!fixed_clusters && s.clusters >= 4).then_some(Shape { clusters: s.clusters / 2, ..s }))),
-                ("basis bits −1", Box::new(|s: Shape| (s.delta > -4).then_some(Shape { delta: s.delta - 1, ..s }))),
-                ("basis bits +1", Box::new(|s: Shape| (s.delta < 3).then_some(Shape { delta: s.delta + 1, ..s }))),
+            type Move = (&'static str, Box<dyn Fn(Shape) -> Option<Shape>>);
+            let features = |name: &'static str, d: i32| -> Move {
+                (name, Box::new(move |s: Shape| (BITS_MIN..=BITS_MAX).contains(&(s.feature_q + d)).then_some(Shape { feature_q: s.feature_q + d, ..s })))
+            };
+            let basis = |name: &'static str, d: i32| -> Move {
+                (name, Box::new(move |s: Shape| (DELTA_MIN..=DELTA_MAX).contains(&(s.delta_q + d)).then_some(Shape { delta_q: s.delta_q + d, ..s })))
+            };
+            // K → ⌊K · num / den⌉, when that is another count within the bounds.
+            let clusters = |name: &'static str, num: usize, den: usize| -> Move {
+                (
+                    name,
+                    Box::new(move |s: Shape| {
+                        let k = (s.clusters * num + den / 2) / den;
+                        (!fixed_clusters && k != s.clusters && (2..=most).contains(&k)).then_some(Shape { clusters: k, ..s })
+                    }),
+                )
+            };
+            let mut coarse: Vec<Move> = vec![
+                features("feature bits +1", 4),
+                features("feature bits −1", -4),
+                clusters("clusters ×2", 2, 1),
+                clusters("clusters ×0.5", 1, 2),
+                basis("basis bits −1", -4),
+                basis("basis bits +1", 4),
             ];
             // Every cluster pays for its own basis: where the bases already outweigh the
             // coefficients (few vertices against many frames), fewer clusters are tried first of
             // all moves, before the budget runs out.
             let sections = &self.encoded[b].as_ref().ok_or_else(|| CodecError::invalid_input("rate control: internal: the best trial's stream is gone"))?.report.sections;
             if sections.basis > sections.features {
-                let halve = moves.remove(3);
-                moves.insert(0, halve);
+                let halve = coarse.remove(3);
+                coarse.insert(0, halve);
             }
-            let mut improved = true;
-            while improved && self.spent() < MAX_TRIALS {
-                improved = false;
-                for (name, step) in &moves {
-                    while let Some(candidate) = step(shape) {
-                        if self.spent() >= MAX_TRIALS || self.solved.contains(&candidate) {
-                            break;
-                        }
-                        // Warm start: one feature bit more or less pairs with twice or half the error.
-                        let e = self.trials[b].params.pca_error * ((candidate.feature_bits - shape.feature_bits) as f64).exp2();
-                        match self.solve(candidate, e, name)?.0 {
-                            Some(i) if self.better(i, b, MIN_GAIN) => {
-                                b = i;
-                                shape = candidate;
-                                self.keep = Some(shape.clusters);
-                                improved = true;
+            // Between whole bits, the feature step moves alone (the basis bits stay): a
+            // coarser feature step wants the basis no coarser.
+            let features_alone = |name: &'static str, d: i32| -> Move {
+                (
+                    name,
+                    Box::new(move |s: Shape| {
+                        ((BITS_MIN..=BITS_MAX).contains(&(s.feature_q + d)) && (DELTA_MIN..=DELTA_MAX).contains(&(s.delta_q - d)))
+                            .then_some(Shape { feature_q: s.feature_q + d, delta_q: s.delta_q - d, ..s })
+                    }),
+                )
+            };
+            // The cluster counts between last: a count costs a clustering and PCA besides its solve.
+            let fine: Vec<Move> = vec![
+                features_alone("feature bits −½", -2),
+                features_alone("feature bits +½", 2),
+                basis("basis bits +½", 2),
+                basis("basis bits −½", -2),
+                features_alone("feature bits −¼", -1),
+                features_alone("feature bits +¼", 1),
+                basis("basis bits +¼", 1),
+                basis("basis bits −¼", -1),
+                clusters("clusters ×1.5", 3, 2),
+                clusters("clusters ×0.75", 3, 4),
+            ];
+            for moves in [&coarse, &fine] {
+                let mut improved = true;
+                while improved && self.spent() < MAX_TRIALS {
+                    improved = false;
+                    for (name, step) in moves.iter() {
+                        while let Some(candidate) = step(shape) {
+                            if self.spent() >= MAX_TRIALS || self.solved.contains(&candidate) {
+                                break;
                             }
-                            _ => break,
+                            // Warm start: one feature bit more or less pairs with twice or half the error.
+                            self.incumbent = Some(b);
+                            let e = self.trials[b].params.pca_error * ((candidate.feature_q - shape.feature_q) as f64 / 4.0).exp2();
+                            match self.solve(candidate, e, name)?.0 {
+                                Some(i) if self.better(i, b, MIN_GAIN) => {
+                                    b = i;
+                                    shape = candidate;
+                                    self.keep = Some(shape.clusters);
+                                    improved = true;
+                                }
+                                _ => break,
+                            }
                         }
                     }
                 }
@@ -468,6 +528,10 @@ impl<'s, 'a> Search<'s, 'a> {
                 break;
             }
             let i = self.trial(shape, x.exp(), stage)?;
+            // The basis sizes move in whole vectors: an error that changes none of them gives
+            // an earlier trial's stream again, and so does any error between the two.
+            let (bytes, sted) = (self.trials[i].bytes, self.trials[i].sted);
+            let repeated = mine.iter().any(|&j| self.trials[j].bytes == bytes && self.trials[j].sted == sted);
             mine.push(i);
             let h = self.excess(&self.trials[i]);
             let feasible = self.trials[i].feasible;
@@ -492,6 +556,11 @@ impl<'s, 'a> Search<'s, 'a> {
                 if h > -TOLERANCE {
                     break; // within tolerance of the boundary
                 }
+                // Near the boundary and still no better than the best: the rest of the way
+                // will not make up the difference.
+                if h > -NEAR && self.incumbent.is_some_and(|b| !self.better(i, b, 0.0)) {
+                    break;
+                }
                 ok = Some((x, h));
             } else {
                 bad = Some((x, h));
@@ -503,7 +572,8 @@ impl<'s, 'a> Search<'s, 'a> {
                     }
                     // Regula falsi inside the bracket, aimed 1% inside the feasible side (a
                     // point just over the boundary is wasted), kept off the bracket's ends.
-                    let t = xa - (ha + 0.01) * (xb - xa) / (hb - ha);
+                    // After a repeated stream (a plateau of the basis sizes), halve the bracket instead.
+                    let t = if repeated { 0.5 * (xa + xb) } else { xa - (ha + 0.01) * (xb - xa) / (hb - ha) };
                     let (l, u) = (xa.min(xb), xa.max(xb));
                     t.clamp(l + 0.1 * (u - l), u - 0.1 * (u - l))
                 }
@@ -572,8 +642,8 @@ impl<'s, 'a> Search<'s, 'a> {
             t.sted,
             t.kg,
             p.clusters,
-            p.feature_bits,
-            p.basis_bits,
+            p.feature_step_bits(),
+            p.basis_step_bits(),
             p.pca_error
         )
     }
@@ -588,7 +658,7 @@ impl<'s, 'a> Search<'s, 'a> {
                 let within: Vec<&Trial> = self.trials.iter().filter(|t| t.bpfv <= b).collect();
                 if within.is_empty() {
                     // Below the stream's fixed cost: say what the coarsest stream costs.
-                    let coarse = Shape { clusters: 1, feature_bits: BITS_MIN, delta: 0 };
+                    let coarse = Shape { clusters: 1, feature_q: BITS_MIN, delta_q: 0 };
                     let nearest = match self.trial(coarse, ERROR_MAX, "coarsest") {
                         Ok(i) => self.trials[i].bpfv.min(smallest),
                         Err(_) => smallest,
@@ -624,7 +694,7 @@ impl<'s, 'a> Search<'s, 'a> {
             }
             Target::Sted(_) | Target::Kg(_) => {
                 // Report the finest setting's error when the search did not reach the end.
-                let fine = Shape { clusters: self.options.base.clusters, feature_bits: BITS_MAX, delta: 1 };
+                let fine = Shape { clusters: self.options.base.clusters, feature_q: BITS_MAX, delta_q: 4 };
                 let _ = self.trial(fine, ERROR_MIN, "finest");
                 let kg_target = matches!(self.options.target, Target::Kg(_));
                 let nearest = self
@@ -638,7 +708,7 @@ impl<'s, 'a> Search<'s, 'a> {
                     what,
                     target,
                     nearest,
-                    detail: format!("the lowest {what} reached{bound} is {nearest:.6} (finest setting tried: {BITS_MAX} feature bits, PCA error {ERROR_MIN})"),
+                    detail: format!("the lowest {what} reached{bound} is {nearest:.6} (finest setting tried: {} feature bits, PCA error {ERROR_MIN})", BITS_MAX / 4),
                 }
             }
         }
