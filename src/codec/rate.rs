@@ -6,7 +6,8 @@
 //! ln(error) against the log of the targeted measure finds it in a few encodes. The search
 //! first steps the feature bits from 11 until the target lies within the error's range,
 //! then refines the shape move by move (feature bits ± 1, K doubled or halved, basis bits
-//! ± 1), solving for the error again after each move and keeping a move when it does
+//! ± 1; then ½ and ¼ bits, which the stream carries as well as whole ones, and K ×1.5 or
+//! ×0.75), solving for the error again after each move and keeping a move when it does
 //! better. Clustering and PCA depend on K only ([`Analysis`]): a move of the bits and every
 //! step of the error redo only truncation, quantisation, coding and measurement.
 //!
