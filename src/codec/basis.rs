@@ -41,7 +41,6 @@ pub fn step_of(exponent: u32) -> f64 {
     (-(exponent as f64) / 4.0).exp2()
 }
 
-/// Quantises one cluster's PCA.
 /// Quantises one cluster's PCA; `None` when a value would not fit the wire range
 /// (coordinates very far from the origin at a very fine step).
 pub fn quantise(pca: &ClusterPca, params: &Params, mean_step: f64) -> Option<QuantisedBasis> {
@@ -261,7 +260,7 @@ fn lag_cost(q: &[i32], lag: Lag, bound: u64) -> Option<u64> {
     Some(sum)
 }
 
-/// The cheapest prediction of a signal by estimated bits ([`bits`]; a later candidate must be
+/// The cheapest prediction of a signal by estimated bits (Exp-Golomb lengths; a later candidate must be
 /// strictly cheaper), among those the version has. Order-1 residuals always fit in i32
 /// (samples are within ±2^29); another mode is taken only if all of its residuals fit too.
 /// The order serves the frames before the lag, so each lag's cost is its own part plus the

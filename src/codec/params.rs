@@ -72,9 +72,7 @@ impl Params {
             Quality::High => Params { pca_error: 0.01, feature_bits: 12, basis_bits: 11, clusters: 24, ..base },
         }
     }
-}
 
-impl Params {
     /// The basis bits, quarters included.
     pub fn basis_step_bits(&self) -> f64 {
         self.basis_bits as f64 + self.basis_quarters as f64 / 4.0

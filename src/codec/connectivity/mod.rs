@@ -1,6 +1,6 @@
 //! Edgebreaker (CLERS) connectivity coding.
 //!
-//! The encoder first makes the input manifold ([`prepare`]): degenerate and duplicated
+//! The encoder first makes the input manifold (`prepare`): degenerate and duplicated
 //! triangles, and triangles that would make an edge non-manifold, go to an explicit
 //! list of extra triangles; neighbours are flipped to a consistent orientation (one
 //! flip bit per triangle keeps the input orientation); non-manifold vertices are split
