@@ -291,9 +291,10 @@ impl<'s, 'a> Search<'s, 'a> {
         while best.is_none() && self.spent() < MAX_TRIALS {
             tried_bits.push(shape.feature_q);
             let (found, side) = self.solve(shape, error, "feature bits")?;
-            if found.is_some() {
+            if let Some(i) = found {
                 best = found;
                 self.keep = Some(shape.clusters);
+                self.keep_stream(i);
                 break;
             }
             // Not reachable with these bits: finer bits for an error target, coarser for bpfv.
@@ -386,14 +387,17 @@ impl<'s, 'a> Search<'s, 'a> {
                             // Warm start: one feature bit more or less pairs with twice or half the error.
                             self.incumbent = Some(b);
                             let e = self.trials[b].params.pca_error * ((candidate.feature_q - shape.feature_q) as f64 / 4.0).exp2();
-                            match self.solve(candidate, e, name)?.0 {
-                                Some(i) if self.better(i, b, MIN_GAIN) => {
-                                    b = i;
-                                    shape = candidate;
-                                    self.keep = Some(shape.clusters);
-                                    improved = true;
-                                }
-                                _ => break,
+                            let found = self.solve(candidate, e, name)?.0;
+                            let kept = matches!(found, Some(i) if self.better(i, b, MIN_GAIN));
+                            if let (true, Some(i)) = (kept, found) {
+                                b = i;
+                                shape = candidate;
+                                self.keep = Some(shape.clusters);
+                                improved = true;
+                            }
+                            self.keep_stream(b);
+                            if !kept {
+                                break;
                             }
                         }
                     }
@@ -410,6 +414,17 @@ impl<'s, 'a> Search<'s, 'a> {
         let params = self.trials[chosen].params.clone();
         let encoded = self.encoded.swap_remove(chosen).ok_or_else(|| CodecError::invalid_input("rate control: internal: the chosen trial's stream is gone"))?;
         Ok(RateOutcome { encoded, params, trials: std::mem::take(&mut self.trials), chosen, frontier, reason })
+    }
+
+    /// Drops every trial's stream but the best one's: only it can still be chosen (a move is
+    /// kept only when it beats the best), and each stream is the size of the output, so
+    /// holding them all grew the search's memory with its budget.
+    fn keep_stream(&mut self, best: usize) {
+        for (i, e) in self.encoded.iter_mut().enumerate() {
+            if i != best {
+                *e = None;
+            }
+        }
     }
 
     /// Whether the trial meets the target and the KG bound.
