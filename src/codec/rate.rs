@@ -387,16 +387,15 @@ impl<'s, 'a> Search<'s, 'a> {
                             // Warm start: one feature bit more or less pairs with twice or half the error.
                             self.incumbent = Some(b);
                             let e = self.trials[b].params.pca_error * ((candidate.feature_q - shape.feature_q) as f64 / 4.0).exp2();
-                            let found = self.solve(candidate, e, name)?.0;
-                            let kept = matches!(found, Some(i) if self.better(i, b, MIN_GAIN));
-                            if let (true, Some(i)) = (kept, found) {
+                            let won = self.solve(candidate, e, name)?.0.filter(|&i| self.better(i, b, MIN_GAIN));
+                            if let Some(i) = won {
                                 b = i;
                                 shape = candidate;
                                 self.keep = Some(shape.clusters);
                                 improved = true;
                             }
                             self.keep_stream(b);
-                            if !kept {
+                            if won.is_none() {
                                 break;
                             }
                         }
