@@ -262,7 +262,7 @@ pub struct SymbolModel {
 
 impl SymbolModel {
     pub fn new(bits: u32) -> Self {
-        assert!(bits >= 1 && bits <= 16);
+        assert!((1..=16).contains(&bits));
         SymbolModel { bits, nodes: vec![BitModel::default(); 1 << bits] }
     }
 
