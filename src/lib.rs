@@ -25,6 +25,7 @@ pub mod deblock;
 pub mod gltf;
 pub mod metrics;
 pub mod pipeline;
+#[cfg(feature = "tool")]
 pub mod render;
 pub mod samples;
 pub mod seq;

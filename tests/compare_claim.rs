@@ -14,6 +14,13 @@ fn claim(relative: &str) {
     opts.codecs = vec!["ours".into(), "draco".into(), "gltfpack".into()];
     opts.draco_qp = Some(vec![12]);
     opts.gltfpack_vp = Some(vec![12, 14, 16]);
+    // The ladder's rungs about Draco -qp 12's STED: on both files our smallest stream that meets
+    // it is one of these (horse-gallop e0.02, samba e0.005); the other six are far coarser or
+    // finer and took half of the run. Fewer rungs can only make our smallest stream bigger, so
+    // the claim is not made easier.
+    let near = ["e0.02 ", "e0.01 ", "e0.005 "];
+    opts.settings = Some(compare::ladder().into_iter().filter(|s| near.iter().any(|n| s.label.starts_with(n))).collect());
+    assert_eq!(opts.settings.as_ref().map(Vec::len), Some(near.len()), "the ladder's rungs were renamed");
     assert!(opts.tools.draco_encoder.is_some() && opts.tools.gltfpack.is_some(), "tools missing: run `bash setup.sh`");
     let s = compare::run(&input, &opts).expect("compare runs");
     let draco = s.points.iter().find(|p| p.codec == compare::DRACO).expect("a Draco point");

@@ -140,10 +140,11 @@ fn encode_command_peak_stays_below_three_times_the_frames() {
     assert!(ratio < 3.0, "encode peak {mib:.1} MiB = {ratio:.2}× the float32 frames");
 }
 
-/// The same with rate control (`--target-sted 0.01`, 12 trials over three cluster counts):
-/// 5.1× (two analyses, each with up to 200 principal directions per cluster in f64), then
-/// 3.0–3.2× once the decompositions keep only the directions the search's errors take. The
-/// bound leaves room for this machine's RSS noise (±2 MiB) over that.
+/// The same with rate control (`--target-sted 0.01`; about 40 trials over several cluster counts
+/// since the search moves quarter bits): 5.1× (two analyses, each with up to 200 principal
+/// directions per cluster in f64), then 3.0–3.2× once the decompositions keep only the directions
+/// the search's errors take and only the best trial's stream is held. The bound leaves room for
+/// this machine's RSS noise (±2 MiB) over that.
 #[test]
 fn rate_control_peak_stays_near_three_times_the_frames() {
     let Some((mib, ratio)) = samba_encode_peak_ratio(&["--target-sted", "0.01"]) else { return };

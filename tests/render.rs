@@ -1,4 +1,5 @@
 //! The software rasteriser and `coddyac render`: size, coverage, colours, determinism, errors.
+#![cfg(feature = "tool")]
 
 mod support;
 

@@ -5,8 +5,10 @@
 //! vertex correspondence where the codec reorders or merges vertices, see [`nearest`]) and to
 //! world space (the node's global transform, applied to the original too), then measured with
 //! the project's KG and STED ([`crate::metrics`]). Outputs: `points.csv`, `points.json`,
-//! `rd_sted.svg/png`, `rd_kg.svg/png` and `report.md` (written by the `report` and `chart` modules).
+//! `rd_sted.svg/png`, `rd_kg.svg/png` (with the default `tool` feature) and `report.md` (written by
+//! the `report` and `chart` modules).
 
+#[cfg(feature = "tool")]
 mod chart;
 pub(crate) mod draco;
 mod meshopt;

@@ -1,7 +1,9 @@
 //! The comparison's outputs: `points.csv`, `points.json`, the charts and `report.md` (the table,
 //! and for each STED level the winner and the ratio of sizes).
 
-use super::{chart, io_err, CompareError, Options, Point, Subject, DRACO, GLTFPACK, OURS, OURS_DEBLOCKED, OURS_TARGETED};
+#[cfg(feature = "tool")]
+use super::chart;
+use super::{io_err, CompareError, Options, Point, Subject, DRACO, GLTFPACK, OURS, OURS_DEBLOCKED, OURS_TARGETED};
 use serde_json::json;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -180,6 +182,7 @@ pub(crate) fn markdown(subject: &Subject, points: &[Point], missing: &[String]) 
             );
         }
     }
+    #[cfg(feature = "tool")]
     let _ = writeln!(md, "\nCharts: `rd_sted.svg` / `rd_sted.png` (bpfv against STED), `rd_kg.svg` / `rd_kg.png` (bpfv against KG).");
     md
 }
@@ -197,7 +200,9 @@ pub(crate) fn write_all(subject: &Subject, points: &[Point], missing: &[String],
     });
     write_atomic(&p, &(serde_json::to_string_pretty(&value).unwrap_or_default() + "\n"))?;
     outputs.push(p);
+    #[cfg(feature = "tool")]
     outputs.extend(chart::write(dir, "rd_sted", &format!("{}: rate against STED", subject.name), "STED", points, &|p| p.sted)?);
+    #[cfg(feature = "tool")]
     outputs.extend(chart::write(dir, "rd_kg", &format!("{}: rate against KG", subject.name), "KG error", points, &|p| p.kg)?);
     let p = dir.join("report.md");
     write_atomic(&p, &markdown(subject, points, missing))?;
