@@ -42,15 +42,24 @@ pub fn step_of(exponent: u32) -> f64 {
 }
 
 /// Quantises one cluster's PCA; `None` when a value would not fit the wire range
-/// (coordinates very far from the origin at a very fine step).
-pub fn quantise(pca: &ClusterPca, params: &Params, mean_step: f64) -> Option<QuantisedBasis> {
+/// (coordinates very far from the origin at a very fine step). `feature_step` (δ_c) and
+/// `vertices` (V_c) are the cluster's, used by the rate–distortion rule only.
+pub fn quantise(pca: &ClusterPca, params: &Params, mean_step: f64, feature_step: f64, vertices: usize) -> Option<QuantisedBasis> {
     if pca.mean.iter().any(|&m| (m / mean_step).abs() > MAX_SAMPLE) {
         return None;
     }
     let mean = pca.mean.iter().map(|&m| quantise_value(m, mean_step)).collect();
     let first = pca.coefficient_rms.first().copied().unwrap_or(1.0);
     // The stream carries each exponent (in quarter bits): the basis bits may have quarters too.
-    let e0 = 4.0 * params.basis_step_bits();
+    let e0 = if params.rd_basis_steps {
+        // Both rules step vector j at 2^(-e0/4) · rms_0 / rms_j; the rate–distortion one puts
+        // the first vector's step at δ_c / (√V_c · rms_0), offset by basis − feature bits.
+        let optimum = feature_step / ((vertices.max(1) as f64).sqrt() * first.max(f64::MIN_POSITIVE));
+        let offset = params.basis_step_bits() - params.feature_step_bits();
+        (4.0 * (offset - optimum.log2())).clamp(0.0, MAX_EXPONENT as f64)
+    } else {
+        4.0 * params.basis_step_bits()
+    };
     let mut exponents = Vec::new();
     let mut vectors = Vec::new();
     for (j, col) in pca.basis.column_iter().enumerate() {

@@ -356,7 +356,7 @@ impl Analysis<'_, '_> {
                     let mean_step = step / (dim as f64).sqrt();
                     let pca = dec.truncate(&p.cluster_rows(m, range.clone()), p.edge_length, params.pca_error);
                     dec.release(self.spare);
-                    basis::quantise(&pca, params, mean_step)
+                    basis::quantise(&pca, params, mean_step, step, m.len())
                 })
                 .collect();
             let quantised = quantised.ok_or_else(|| {
@@ -496,6 +496,14 @@ fn check_params(p: &Params) -> Result<(), CodecError> {
     }
     if !(-3..=3).contains(&p.feature_quarters) || !(-3..=3).contains(&p.basis_quarters) {
         return bad(format!("quarter bits (feature {}, basis {}) must be in -3..=3", p.feature_quarters, p.basis_quarters));
+    }
+    // Under the rate–distortion rule the basis bits are an offset from the optimum step.
+    if p.rd_basis_steps && (p.basis_step_bits() - p.feature_step_bits()).abs() > 8.0 {
+        return bad(format!(
+            "with rate–distortion basis steps, basis bits {} must be within 8 of the feature bits {}",
+            p.basis_step_bits(),
+            p.feature_step_bits()
+        ));
     }
     if p.segment_frames == 0 || p.segment_frames > super::MAX_SEGMENT_FRAMES as usize {
         return bad(format!("segment length {} must be in 1..={}", p.segment_frames, super::MAX_SEGMENT_FRAMES));

@@ -24,6 +24,13 @@ pub struct Params {
     /// Quarter bits added to `basis_bits` (each vector's step exponent is in quarter bits).
     #[serde(skip_serializing_if = "is_zero")]
     pub basis_quarters: i8,
+    /// Basis steps from the rate–distortion optimum instead of the spread rule: vector j of
+    /// cluster c gets step δ_c / (√V_c · rms_j) (δ_c the cluster's feature step, V_c its
+    /// vertex count, rms_j the RMS of vector j's coefficients; the Lagrangian optimum for
+    /// squared error), made 2^(feature bits − basis bits) times that, so the basis bits are an
+    /// offset from the optimum. Encoder only: the stream carries every step exponent.
+    #[serde(skip_serializing_if = "is_false")]
+    pub rd_basis_steps: bool,
     /// Longest segment, in frames; longer clips are cut and coded one segment after another.
     pub segment_frames: usize,
     /// Upper bound on the basis size of any cluster.
@@ -42,6 +49,10 @@ pub struct Params {
 
 fn is_zero(x: &i8) -> bool {
     *x == 0
+}
+
+fn is_false(x: &bool) -> bool {
+    !*x
 }
 
 /// Named settings for `--quality`.
@@ -93,6 +104,7 @@ impl Default for Params {
             feature_quarters: 0,
             basis_bits: 11,
             basis_quarters: 0,
+            rd_basis_steps: false,
             segment_frames: 256,
             max_basis: 200,
             edge_adaptive_steps: true,

@@ -151,6 +151,25 @@ const ERROR_MARGIN: f64 = 1e-4;
 /// First guesses of d ln(measure) / d ln(PCA error).
 const SLOPE_BPFV: f64 = -0.25;
 const SLOPE_ERROR: f64 = 0.45;
+/// First guesses of d ln(objective) / d ln(targeted measure) along the PCA error: of bytes
+/// against STED or KG, of STED against bpfv.
+const ELASTICITY_ERROR: f64 = -0.3;
+const ELASTICITY_BPFV: f64 = -3.0;
+/// A solve stops at a trial whose objective, carried to the target's boundary along that
+/// elasticity (made this much more favourable), is no better than the incumbent's (within
+/// `Search::slack`); from the infeasible side carried this far (ln units) at most, beyond
+/// which only a trial already worse stops it.
+const ELASTICITY_DOUBT: f64 = 1.5;
+const PREDICT_REACH: f64 = 0.1;
+/// A shift of the cluster count or the step rule is solved again for its bits when it lands
+/// within this fraction of the best.
+const SHIFT_SLACK: f64 = 0.015;
+/// Trials past the budget that move the best one's error closer to the boundary, aiming
+/// this far (ln units) inside it.
+const POLISH_STEPS: usize = 2;
+const POLISH_AIM: f64 = 0.002;
+/// The rate–distortion rule's first offset from its optimum, in quarter bits.
+const RD_OFFSET: i32 = -8;
 
 /// Everything but the PCA error: the search solves for the error with these fixed.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -160,6 +179,9 @@ struct Shape {
     feature_q: i32,
     /// Basis bits minus feature bits, in quarter bits.
     delta_q: i32,
+    /// The rate–distortion basis step rule ([`Params::rd_basis_steps`]), where `delta_q` is
+    /// the offset from the optimum.
+    rd: bool,
 }
 
 impl Shape {
@@ -172,6 +194,7 @@ impl Shape {
             feature_quarters: self.feature_q.rem_euclid(4) as i8,
             basis_bits: basis_q.div_euclid(4) as u8,
             basis_quarters: basis_q.rem_euclid(4) as i8,
+            rd_basis_steps: self.rd || base.rd_basis_steps,
             ..base.clone()
         }
     }
@@ -243,9 +266,15 @@ pub fn search(anim: &Animation, options: &RateOptions) -> Result<RateOutcome, Ra
         solved: Vec::new(),
         slope: None,
         incumbent: None,
+        slack: 0.0,
+        pinned: None,
+        elasticity: None,
     };
     s.run()
 }
+
+/// A move of the shape: its name (a trial's stage) and where it goes from a shape, if anywhere.
+type Move = (&'static str, Box<dyn Fn(Shape) -> Option<Shape>>);
 
 /// Which way a shape's feature bits should move when no PCA error meets the target.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -277,12 +306,20 @@ struct Search<'s, 'a> {
     slope: Option<f64>,
     /// The best trial so far, once the moves begin.
     incumbent: Option<usize>,
+    /// How much worse than the incumbent a solve may end and still be worth finishing (a
+    /// shift of the cluster count or the step rule, whose bits are solved again after).
+    slack: f64,
+    /// A trial whose stream is held besides the best one's (the best of all while the bits of
+    /// a shift are solved again).
+    pinned: Option<usize>,
+    /// d ln(objective) / d ln(targeted measure) along the PCA error, as last measured.
+    elasticity: Option<f64>,
 }
 
 impl<'s, 'a> Search<'s, 'a> {
     fn run(&mut self) -> Result<RateOutcome, RateError> {
         let base = &self.options.base;
-        let mut shape = Shape { clusters: base.clusters, feature_q: 4 * 11, delta_q: 0 };
+        let mut shape = Shape { clusters: base.clusters, feature_q: 4 * 11, delta_q: 0, rd: false };
         let mut error = paired_error(11);
         // First the feature bits: step them until the target lies inside the PCA error's
         // range, solving for the error at each.
@@ -314,11 +351,9 @@ impl<'s, 'a> Search<'s, 'a> {
             // Then the shape, move by move, each with the PCA error solved again; a kept
             // move is tried again in the same direction, and the passes repeat while they
             // gain. Whole bits and cluster counts ×2 first, then the steps between them
-            // (the stream carries every step, so quarter bits cost nothing on the wire:
-            // horse-gallop's best point at Draco's STED has 10¼ feature bits and 32 clusters).
+            // (the stream carries every step, so quarter bits cost nothing on the wire).
             let most = (super::MAX_CLUSTERS as usize).min(self.anim.vertex_count.max(1));
             let fixed_clusters = self.options.fixed_clusters;
-            type Move = (&'static str, Box<dyn Fn(Shape) -> Option<Shape>>);
             let features = |name: &'static str, d: i32| -> Move {
                 (name, Box::new(move |s: Shape| (BITS_MIN..=BITS_MAX).contains(&(s.feature_q + d)).then_some(Shape { feature_q: s.feature_q + d, ..s })))
             };
@@ -362,46 +397,57 @@ impl<'s, 'a> Search<'s, 'a> {
                     }),
                 )
             };
-            // The cluster counts between last: a count costs a clustering and PCA besides its solve.
-            let fine: Vec<Move> = vec![
+            let halves: Vec<Move> = vec![
                 features_alone("feature bits −½", -2),
                 features_alone("feature bits +½", 2),
                 basis("basis bits +½", 2),
                 basis("basis bits −½", -2),
-                features_alone("feature bits −¼", -1),
-                features_alone("feature bits +¼", 1),
-                basis("basis bits +¼", 1),
-                basis("basis bits −¼", -1),
-                clusters("clusters ×1.5", 3, 2),
-                clusters("clusters ×0.75", 3, 4),
             ];
-            for moves in [&coarse, &fine] {
-                let mut improved = true;
-                while improved && self.spent() < MAX_TRIALS {
-                    improved = false;
-                    for (name, step) in moves.iter() {
-                        while let Some(candidate) = step(shape) {
-                            if self.spent() >= MAX_TRIALS || self.solved.contains(&candidate) {
-                                break;
-                            }
-                            // Warm start: one feature bit more or less pairs with twice or half the error.
-                            self.incumbent = Some(b);
-                            let e = self.trials[b].params.pca_error * ((candidate.feature_q - shape.feature_q) as f64 / 4.0).exp2();
-                            let won = self.solve(candidate, e, name)?.0.filter(|&i| self.better(i, b, MIN_GAIN));
-                            if let Some(i) = won {
-                                b = i;
-                                shape = candidate;
-                                self.keep = Some(shape.clusters);
-                                improved = true;
-                            }
-                            self.keep_stream(b);
-                            if won.is_none() {
-                                break;
-                            }
-                        }
+            let quarters = || -> Vec<Move> {
+                vec![
+                    features_alone("feature bits −¼", -1),
+                    features_alone("feature bits +¼", 1),
+                    basis("basis bits +¼", 1),
+                    basis("basis bits −¼", -1),
+                ]
+            };
+            let quarter_moves = quarters();
+            (shape, b) = self.refine(shape, b, &coarse)?;
+            (shape, b) = self.refine(shape, b, &halves)?;
+            // Another cluster count, or the other basis step rule, wants other bits: such a
+            // move is judged after its quarter bits are solved again from where it lands.
+            // Then the rate–distortion rule, two basis bits coarser than its optimum (where the
+            // grids of horse-gallop and pcow have their best offsets).
+            let shifts: Vec<Move> = vec![
+                clusters("clusters ×4/3", 4, 3),
+                clusters("clusters ×0.75", 3, 4),
+                ("rate–distortion basis steps", Box::new(|s: Shape| (!s.rd).then_some(Shape { rd: true, delta_q: RD_OFFSET, ..s }))),
+            ];
+            // One step each (a second K ×4/3 on horse-gallop, 32 → 43, cost an analysis and
+            // two trials for nothing, and left the rule's solve without budget).
+            for (name, step) in shifts.iter() {
+                let Some(candidate) = step(shape) else { continue };
+                if self.spent() >= MAX_TRIALS || self.solved.contains(&candidate) {
+                    continue;
+                }
+                self.incumbent = Some(b);
+                self.slack = SHIFT_SLACK;
+                let landed = self.solve(candidate, self.trials[b].params.pca_error, name)?.0;
+                self.slack = 0.0;
+                // Within reach of the best: its bits solved again, holding the best's stream.
+                if let Some(c) = landed.filter(|&c| self.better(c, b, -SHIFT_SLACK)) {
+                    self.pinned = Some(b);
+                    let (s2, c2) = self.refine(candidate, c, &quarter_moves)?;
+                    self.pinned = None;
+                    if self.better(c2, b, MIN_GAIN) {
+                        (shape, b) = (s2, c2);
                     }
                 }
+                self.keep = Some(shape.clusters);
+                self.keep_stream(b);
             }
+            (_, b) = self.refine(shape, b, &quarter_moves)?;
+            b = self.polish(b)?;
             best = Some(b);
         }
         let chosen = match best {
@@ -415,12 +461,89 @@ impl<'s, 'a> Search<'s, 'a> {
         Ok(RateOutcome { encoded, params, trials: std::mem::take(&mut self.trials), chosen, frontier, reason })
     }
 
+    /// Tries `moves` from `shape` (whose best trial is `b`), each with the PCA error solved
+    /// again; a kept move is tried again in the same direction, and the passes repeat while
+    /// they gain. Returns the best shape and its best trial.
+    fn refine(&mut self, mut shape: Shape, mut b: usize, moves: &[Move]) -> Result<(Shape, usize), RateError> {
+        let mut improved = true;
+        while improved && self.spent() < MAX_TRIALS {
+            improved = false;
+            for (name, step) in moves.iter() {
+                while let Some(candidate) = step(shape) {
+                    if self.spent() >= MAX_TRIALS || self.solved.contains(&candidate) {
+                        break;
+                    }
+                    // Warm start: one feature bit more or less pairs with twice or half the error.
+                    self.incumbent = Some(b);
+                    let e = self.trials[b].params.pca_error * ((candidate.feature_q - shape.feature_q) as f64 / 4.0).exp2();
+                    let won = self.solve(candidate, e, name)?.0.filter(|&i| self.better(i, b, MIN_GAIN));
+                    if let Some(i) = won {
+                        b = i;
+                        shape = candidate;
+                        self.keep = Some(shape.clusters);
+                        improved = true;
+                    }
+                    self.keep_stream(b);
+                    if won.is_none() {
+                        break;
+                    }
+                }
+            }
+        }
+        Ok((shape, b))
+    }
+
+    /// Moves the best trial's PCA error closer to the target's boundary (its solve stops
+    /// anywhere within [`TOLERANCE`]), on trials beyond the budget: the same shape, so any
+    /// gain is kept.
+    fn polish(&mut self, mut b: usize) -> Result<usize, RateError> {
+        let same = |t: &Trial, p: &Params| Params { pca_error: p.pca_error, ..t.params.clone() } == *p;
+        let shape = {
+            let p = &self.trials[b].params;
+            let delta_q = (4.0 * (p.basis_step_bits() - p.feature_step_bits())).round() as i32;
+            Shape { clusters: p.clusters, feature_q: (4.0 * p.feature_step_bits()).round() as i32, delta_q, rd: p.rd_basis_steps }
+        };
+        self.incumbent = None;
+        for _ in 0..POLISH_STEPS {
+            let p = self.trials[b].params.clone();
+            let (xa, ha) = (p.pca_error.ln(), self.excess(&self.trials[b]));
+            if ha > -POLISH_AIM {
+                break;
+            }
+            // The nearest infeasible trial of the same shape at a larger error, if any.
+            let over = (0..self.trials.len())
+                .filter(|&i| !self.trials[i].feasible && same(&self.trials[i], &p) && self.trials[i].params.pca_error > p.pca_error)
+                .min_by(|&i, &j| self.trials[i].params.pca_error.total_cmp(&self.trials[j].params.pca_error));
+            let x = match over {
+                Some(o) => {
+                    let (xb, hb) = (self.trials[o].params.pca_error.ln(), self.excess(&self.trials[o]));
+                    if xb - xa < 0.005 {
+                        break;
+                    }
+                    let t = xa - (ha + POLISH_AIM) * (xb - xa) / (hb - ha);
+                    t.clamp(xa + 0.1 * (xb - xa), xb - 0.1 * (xb - xa))
+                }
+                None => {
+                    let guess = if matches!(self.options.target, Target::Bpfv(_)) { SLOPE_BPFV } else { SLOPE_ERROR };
+                    xa - (ha + POLISH_AIM) / self.slope.unwrap_or(guess)
+                }
+            };
+            let i = self.trial(shape, x.exp(), "polish")?;
+            if self.trials[i].feasible && self.better(i, b, 0.0) {
+                b = i;
+                self.keep_stream(b);
+            }
+        }
+        Ok(b)
+    }
+
     /// Drops every trial's stream but the best one's: only it can still be chosen (a move is
     /// kept only when it beats the best), and each stream is the size of the output, so
     /// holding them all grew the search's memory with its budget.
     fn keep_stream(&mut self, best: usize) {
+        let pinned = self.pinned;
         for (i, e) in self.encoded.iter_mut().enumerate() {
-            if i != best {
+            if i != best && Some(i) != pinned {
                 *e = None;
             }
         }
@@ -551,6 +674,22 @@ impl<'s, 'a> Search<'s, 'a> {
             let h = self.excess(&self.trials[i]);
             let feasible = self.trials[i].feasible;
             let mut saturating = false;
+            if let Some(j) = mine.len().checked_sub(2).map(|k| mine[k]) {
+                // Learn the elasticity from this step (not across a plateau of the basis sizes).
+                let dm = (self.measure(&self.trials[i]) / self.measure(&self.trials[j])).ln();
+                let e = (self.objective(&self.trials[i]) / self.objective(&self.trials[j])).ln() / dm;
+                if !repeated && dm.abs() > 0.01 && e < 0.0 && e.is_finite() {
+                    // The basis sizes step in whole vectors: one step's figure is noisy, so it is
+                    // kept within bounds of the guess (crane's is five times horse-gallop's)
+                    // and averaged with the last.
+                    let guess = self.elasticity_guess();
+                    let e = e.clamp(10.0 * guess, 0.5 * guess);
+                    self.elasticity = Some(self.elasticity.map_or(e, |l| 0.5 * (l + e)));
+                }
+            }
+            if self.hopeless(i, h) {
+                break;
+            }
             if let Some((lx, lh)) = last {
                 if (x - lx).abs() > 1e-9 {
                     let s = (h - lh) / (x - lx);
@@ -573,7 +712,7 @@ impl<'s, 'a> Search<'s, 'a> {
                 }
                 // Near the boundary and still no better than the best: the rest of the way
                 // will not make up the difference.
-                if h > -NEAR && self.incumbent.is_some_and(|b| !self.better(i, b, 0.0)) {
+                if h > -NEAR && self.incumbent.is_some_and(|b| !self.better(i, b, -self.slack)) {
                     break;
                 }
                 ok = Some((x, h));
@@ -612,6 +751,46 @@ impl<'s, 'a> Search<'s, 'a> {
             side = unmet;
         }
         Ok((self.best_of(mine), side))
+    }
+
+    /// What the target minimises: bytes under an error target, STED under a bpfv target.
+    fn objective(&self, t: &Trial) -> f64 {
+        match self.options.target {
+            Target::Bpfv(_) => t.sted,
+            Target::Sted(_) | Target::Kg(_) => t.bytes as f64,
+        }
+    }
+
+    fn elasticity_guess(&self) -> f64 {
+        if matches!(self.options.target, Target::Bpfv(_)) { ELASTICITY_BPFV } else { ELASTICITY_ERROR }
+    }
+
+    /// What the target bounds.
+    fn measure(&self, t: &Trial) -> f64 {
+        match self.options.target {
+            Target::Bpfv(_) => t.bpfv,
+            Target::Sted(_) => t.sted,
+            Target::Kg(_) => t.kg,
+        }
+    }
+
+    /// Whether trial `i` (excess `h`) shows that its shape cannot beat the incumbent (within
+    /// the slack): already worse on the infeasible side (the boundary lies further up), or
+    /// no better once carried to the boundary along the elasticity, when that is near.
+    fn hopeless(&self, i: usize, h: f64) -> bool {
+        let Some(b) = self.incumbent else { return false };
+        let (t, best) = (&self.trials[i], &self.trials[b]);
+        let bound = (self.objective(best) * (1.0 + self.slack)).max(f64::MIN_POSITIVE).ln();
+        let o = self.objective(t).max(f64::MIN_POSITIVE).ln();
+        if !t.feasible && o >= bound {
+            return true;
+        }
+        // Carried in the trial's favour: steeper from the feasible side, flatter from the
+        // other, as the elasticity is only roughly known; and from the infeasible side only
+        // when near.
+        let e = self.elasticity.unwrap_or(self.elasticity_guess());
+        let e = if t.feasible { e * ELASTICITY_DOUBT } else { e / ELASTICITY_DOUBT };
+        (t.feasible || h.abs() <= PREDICT_REACH) && o - e * h >= bound
     }
 
     fn kg_ok(&self, t: &Trial) -> bool {
@@ -673,7 +852,7 @@ impl<'s, 'a> Search<'s, 'a> {
                 let within: Vec<&Trial> = self.trials.iter().filter(|t| t.bpfv <= b).collect();
                 if within.is_empty() {
                     // Below the stream's fixed cost: say what the coarsest stream costs.
-                    let coarse = Shape { clusters: 1, feature_q: BITS_MIN, delta_q: 0 };
+                    let coarse = Shape { clusters: 1, feature_q: BITS_MIN, delta_q: 0, rd: false };
                     let nearest = match self.trial(coarse, ERROR_MAX, "coarsest") {
                         Ok(i) => self.trials[i].bpfv.min(smallest),
                         Err(_) => smallest,
@@ -709,7 +888,7 @@ impl<'s, 'a> Search<'s, 'a> {
             }
             Target::Sted(_) | Target::Kg(_) => {
                 // Report the finest setting's error when the search did not reach the end.
-                let fine = Shape { clusters: self.options.base.clusters, feature_q: BITS_MAX, delta_q: 4 };
+                let fine = Shape { clusters: self.options.base.clusters, feature_q: BITS_MAX, delta_q: 4, rd: false };
                 let _ = self.trial(fine, ERROR_MIN, "finest");
                 let kg_target = matches!(self.options.target, Target::Kg(_));
                 let nearest = self
