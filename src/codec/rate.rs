@@ -6,10 +6,14 @@
 //! ln(error) against the log of the targeted measure finds it in a few encodes. The search
 //! first steps the feature bits from 11 until the target lies within the error's range,
 //! then refines the shape move by move (feature bits ± 1, K doubled or halved, basis bits
-//! ± 1; then ½ and ¼ bits, which the stream carries as well as whole ones, and K ×1.5 or
-//! ×0.75), solving for the error again after each move and keeping a move when it does
-//! better. Clustering and PCA depend on K only ([`Analysis`]): a move of the bits and every
-//! step of the error redo only truncation, quantisation, coding and measurement.
+//! ± 1; then ½ bits, which the stream carries as well as whole ones), solving for the error
+//! again after each move and keeping a move when it does better. Then *shifts* that want
+//! other bits (K ×4/3 and ×0.75, the rate–distortion basis step rule): each is judged after
+//! its ¼ bits are solved again from where it lands; then ¼ bits at the best shape, and a
+//! polish of the best trial's error toward the boundary. A solve stops early at a trial
+//! that, carried to the target's boundary, cannot beat the best. Clustering and PCA depend
+//! on K only ([`Analysis`]): a move of the bits and every step of the error redo only
+//! truncation, quantisation, coding and measurement.
 //!
 //! Every trial is measured as the decoder will show it: decoded, deblocked the decoder's
 //! default way ([`super::signal::default_mode`]), against the original.
