@@ -160,3 +160,21 @@ fn real_animation_meets_dracos_sted() {
     assert!(sted <= 0.0152 && kg <= 1.0, "STED {sted}, KG {kg}");
     eprintln!("horse-gallop --target-sted 0.0152: {} B, {} bpfv, STED {sted}, KG {kg}; {}", item["stream_bytes"], item["stream_bpfv"], item["rate"]["reason"]);
 }
+
+#[test]
+fn the_rate_distortion_step_rule_is_an_encoder_choice_within_bounds() {
+    let anim = coddyac::samples::generate("twisting_bar").expect("sample");
+    let spread = Params { feature_bits: 11, basis_bits: 9, ..Params::default() };
+    let rd = Params { rd_basis_steps: true, ..spread.clone() };
+    let (a, b) = (codec::encode(&anim, &spread).unwrap(), codec::encode(&anim, &rd).unwrap());
+    assert_ne!(a, b, "the rule moves the basis steps");
+    // The decoder needs nothing new: the steps are in the stream.
+    let d = codec::decode(&b).expect("decodes");
+    assert_eq!(d.animation.frame_count, anim.frame_count);
+    // Off, the option is not in the settings' JSON (one-shot reports keep their bytes).
+    assert!(!serde_json::to_string(&spread).unwrap().contains("rd_basis_steps"));
+    assert!(serde_json::to_string(&rd).unwrap().contains("\"rd_basis_steps\":true"));
+    // The basis bits are an offset from the optimum under the rule: at most 8 bits.
+    let far = Params { basis_bits: 20, ..rd };
+    assert!(codec::encode(&anim, &far).is_err());
+}
