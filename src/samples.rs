@@ -226,6 +226,15 @@ fn bending_tube() -> Animation {
     animation("bending_tube", vertex_count, frames, positions, tube_triangles(around, rings))
 }
 
+/// Random triangle soups for the tests: `next(n)` is a deterministic draw in `0..n`.
+#[cfg(test)]
+pub(crate) fn soup_draws(mut seed: u64) -> impl FnMut(u32) -> u32 {
+    move |n: u32| {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((seed >> 33) % n as u64) as u32
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

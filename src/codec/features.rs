@@ -324,11 +324,7 @@ mod tests {
         let grid = crate::samples::grid_triangles(9, 7);
         assert_eq!(parallelograms(63, &grid), parallelograms_reference(63, &grid));
         assert!(parallelograms(63, &grid).iter().any(|l| l.len() >= 2));
-        let mut seed = 7u64;
-        let mut next = |n: u32| {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            ((seed >> 33) % n as u64) as u32
-        };
+        let mut next = crate::samples::soup_draws(7);
         for _ in 0..20 {
             let v = 5 + next(40);
             let tris: Vec<[u32; 3]> = (0..next(120)).map(|_| [next(v), next(v), next(v)]).collect();

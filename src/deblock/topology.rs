@@ -2,8 +2,6 @@
 //! computed once per animation: border triangles β, per cluster its wedges, boundary
 //! vertices and vertex list. Per frame only arithmetic remains.
 
-use std::collections::HashMap;
-
 use super::DeblockError;
 
 /// One wedge W: a β triangle of the processed cluster and a Σ triangle sharing its edge
@@ -75,28 +73,17 @@ impl DeblockTopology {
         let mut distinct = labels.to_vec();
         distinct.sort_unstable();
         distinct.dedup();
-        let dense: HashMap<u32, u32> = distinct.iter().enumerate().map(|(k, &l)| (l, k as u32)).collect();
-        let vertex_cluster: Vec<u32> = labels.iter().map(|l| dense[l]).collect();
+        // (`distinct` is sorted and holds every label, so the search always finds it.)
+        let vertex_cluster: Vec<u32> = labels.iter().map(|l| distinct.partition_point(|d| d < l) as u32).collect();
 
         let mut clusters = vec![ClusterTopology::default(); distinct.len()];
         for (v, &k) in vertex_cluster.iter().enumerate() {
             clusters[k as usize].vertices.push(v as u32);
         }
 
-        let proper = |tri: &[u32; 3]| tri[0] != tri[1] && tri[1] != tri[2] && tri[0] != tri[2];
         let cl = |v: u32| vertex_cluster[v as usize];
-        let key = |a: u32, b: u32| if a < b { (a, b) } else { (b, a) };
 
-        // Edge → triangles on it, in triangle order (keeps everything deterministic).
-        let mut edge_triangles: HashMap<(u32, u32), Vec<u32>> = HashMap::new();
-        for (t, tri) in triangles.iter().enumerate() {
-            if !proper(tri) {
-                continue;
-            }
-            for k in 0..3 {
-                edge_triangles.entry(key(tri[k], tri[(k + 1) % 3])).or_default().push(t as u32);
-            }
-        }
+        let edge_triangles = EdgeTriangles::new(vertex_count, triangles);
 
         let mut border_triangles = Vec::new();
         let mut border_edges = Vec::new();
@@ -114,7 +101,7 @@ impl DeblockTopology {
                 if cl(a) == c_tip || cl(b) == c_tip {
                     continue;
                 }
-                for &s in &edge_triangles[&key(a, b)] {
+                for s in edge_triangles.on(key(a, b)) {
                     if s as usize == t {
                         continue;
                     }
@@ -188,5 +175,80 @@ impl DeblockTopology {
     /// Number of wedges of cluster index `k`.
     pub fn wedge_count(&self, k: usize) -> usize {
         self.clusters.get(k).map_or(0, |c| c.wedges.len())
+    }
+}
+
+/// A triangle with three distinct corners (degenerate ones have no wedges).
+fn proper(tri: &[u32; 3]) -> bool {
+    tri[0] != tri[1] && tri[1] != tri[2] && tri[0] != tri[2]
+}
+
+/// An undirected edge, smaller vertex first.
+fn key(a: u32, b: u32) -> (u32, u32) {
+    if a < b { (a, b) } else { (b, a) }
+}
+
+/// Edge → the proper triangles on it, bucketed by the edge's smaller vertex (counted, then
+/// filled in triangle order: no sort and no map of small vectors, which was most of
+/// [`DeblockTopology::new`]'s time). Each bucket holds (other vertex, triangle) pairs.
+struct EdgeTriangles {
+    start: Vec<u32>,
+    entries: Vec<(u32, u32)>,
+}
+
+impl EdgeTriangles {
+    /// `triangles` index vertices below `vertex_count` (checked by the caller).
+    fn new(vertex_count: usize, triangles: &[[u32; 3]]) -> Self {
+        let edges = || {
+            triangles.iter().enumerate().filter(|(_, tri)| proper(tri)).flat_map(|(t, tri)| (0..3).map(move |k| (key(tri[k], tri[(k + 1) % 3]), t as u32)))
+        };
+        let mut start = vec![0u32; vertex_count + 1];
+        for ((a, _), _) in edges() {
+            start[a as usize + 1] += 1;
+        }
+        for v in 0..vertex_count {
+            start[v + 1] += start[v];
+        }
+        let mut next = start.clone();
+        let mut entries = vec![(0, 0); start[vertex_count] as usize];
+        for ((a, b), t) in edges() {
+            entries[next[a as usize] as usize] = (b, t);
+            next[a as usize] += 1;
+        }
+        EdgeTriangles { start, entries }
+    }
+
+    /// The triangles on edge `e` (a key), ascending.
+    fn on(&self, (a, b): (u32, u32)) -> impl Iterator<Item = u32> + '_ {
+        let bucket = &self.entries[self.start[a as usize] as usize..self.start[a as usize + 1] as usize];
+        bucket.iter().filter(move |&&(o, _)| o == b).map(|&(_, t)| t)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn edge_triangles_match_a_map_of_lists() {
+        // Random soups with repeated, non-manifold and degenerate triangles.
+        let mut next = crate::samples::soup_draws(11);
+        for _ in 0..20 {
+            let v = 4 + next(30);
+            let tris: Vec<[u32; 3]> = (0..next(150)).map(|_| [next(v), next(v), next(v)]).collect();
+            let mut map: std::collections::HashMap<(u32, u32), Vec<u32>> = Default::default();
+            for (t, tri) in tris.iter().enumerate().filter(|(_, tri)| proper(tri)) {
+                for k in 0..3 {
+                    map.entry(key(tri[k], tri[(k + 1) % 3])).or_default().push(t as u32);
+                }
+            }
+            let edges = EdgeTriangles::new(v as usize, &tris);
+            for a in 0..v {
+                for b in 0..v {
+                    let want = map.get(&key(a, b)).cloned().unwrap_or_default();
+                    assert_eq!(edges.on(key(a, b)).collect::<Vec<_>>(), want, "edge ({a}, {b})");
+                }
+            }
+        }
     }
 }
