@@ -157,7 +157,8 @@ fn stages(c: &mut Criterion) {
                 })
             });
             let pcas: Vec<_> = cluster_rows.iter().map(|r| pca::cluster_pca(r, seg_dim, edge, params.pca_error, params.max_basis)).collect();
-            let quantised: Vec<_> = pcas.iter().map(|p| basis::quantise(p, &params, 1e-4).unwrap()).collect();
+            // (the feature step and vertex count serve the rate–distortion step rule only, off here)
+            let quantised: Vec<_> = pcas.iter().zip(&cluster_rows).map(|(p, r)| basis::quantise(p, &params, 1e-4, 1e-4, r.len() / seg_dim).unwrap()).collect();
             g.bench_function("basis_coding", |b| {
                 b.iter(|| {
                     let mut enc = RangeEncoder::new();
