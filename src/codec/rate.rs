@@ -407,15 +407,12 @@ impl<'s, 'a> Search<'s, 'a> {
                 basis("basis bits +½", 2),
                 basis("basis bits −½", -2),
             ];
-            let quarters = || -> Vec<Move> {
-                vec![
-                    features_alone("feature bits −¼", -1),
-                    features_alone("feature bits +¼", 1),
-                    basis("basis bits +¼", 1),
-                    basis("basis bits −¼", -1),
-                ]
-            };
-            let quarter_moves = quarters();
+            let quarter_moves: Vec<Move> = vec![
+                features_alone("feature bits −¼", -1),
+                features_alone("feature bits +¼", 1),
+                basis("basis bits +¼", 1),
+                basis("basis bits −¼", -1),
+            ];
             (shape, b) = self.refine(shape, b, &coarse)?;
             (shape, b) = self.refine(shape, b, &halves)?;
             // Another cluster count, or the other basis step rule, wants other bits: such a
@@ -450,8 +447,8 @@ impl<'s, 'a> Search<'s, 'a> {
                 self.keep = Some(shape.clusters);
                 self.keep_stream(b);
             }
-            (_, b) = self.refine(shape, b, &quarter_moves)?;
-            b = self.polish(b)?;
+            (shape, b) = self.refine(shape, b, &quarter_moves)?;
+            b = self.polish(shape, b)?;
             best = Some(b);
         }
         let chosen = match best {
@@ -497,16 +494,11 @@ impl<'s, 'a> Search<'s, 'a> {
         Ok((shape, b))
     }
 
-    /// Moves the best trial's PCA error closer to the target's boundary (its solve stops
-    /// anywhere within [`TOLERANCE`]), on trials beyond the budget: the same shape, so any
-    /// gain is kept.
-    fn polish(&mut self, mut b: usize) -> Result<usize, RateError> {
+    /// Moves the PCA error of the best trial `b` (of `shape`) closer to the target's boundary
+    /// (its solve stops anywhere within [`TOLERANCE`]), on trials beyond the budget: the same
+    /// shape, so any gain is kept.
+    fn polish(&mut self, shape: Shape, mut b: usize) -> Result<usize, RateError> {
         let same = |t: &Trial, p: &Params| Params { pca_error: p.pca_error, ..t.params.clone() } == *p;
-        let shape = {
-            let p = &self.trials[b].params;
-            let delta_q = (4.0 * (p.basis_step_bits() - p.feature_step_bits())).round() as i32;
-            Shape { clusters: p.clusters, feature_q: (4.0 * p.feature_step_bits()).round() as i32, delta_q, rd: p.rd_basis_steps }
-        };
         self.incumbent = None;
         for _ in 0..POLISH_STEPS {
             let p = self.trials[b].params.clone();
