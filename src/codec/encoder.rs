@@ -7,8 +7,8 @@ use super::entropy::{RangeEncoder, Recording};
 use super::error::CodecError;
 use super::features::{self, FeatureModels, SegmentGeometry};
 use super::layout;
-use super::params::Params;
-use super::pca::{decompose, Decomposition};
+use super::params::{BasisSize, Params};
+use super::pca::{self, decompose, Decomposition};
 use super::stream::{put_f32, put_u32, tag, StreamWriter};
 use super::{segments, Header, SectionSizes};
 use crate::animation::Animation;
@@ -283,6 +283,21 @@ impl<'a> Prepared<'a> {
     }
 }
 
+/// A cluster's PCA truncated by `params.basis_size`'s rule (`n` trajectories of `dim`
+/// samples; `slope` that of [`pca::equal_slope`] for the equal-slope rule).
+fn truncate(dec: &Decomposition, rows: &[f32], edge_length: f64, params: &Params, dim: usize, n: usize, slope: f64) -> pca::ClusterPca {
+    match params.basis_size {
+        BasisSize::Equation3 => dec.truncate(rows, edge_length, params.pca_error),
+        BasisSize::Lagrangian(rho) => dec.truncate_to(rows, edge_length, dec.count_at_slope(slope, vector_cost(rho, dim, n))),
+    }
+}
+
+/// What one basis vector of a cluster of `n` trajectories costs, in coefficients: `dim`
+/// samples at ρ coefficients' bits each, and its `n` coefficients.
+fn vector_cost(rho: f64, dim: usize, n: usize) -> f64 {
+    rho * dim as f64 + n as f64
+}
+
 impl Analysis<'_, '_> {
     /// Drops the spare directions (rate control, while another analysis is tried).
     pub(crate) fn release_spare(&self) {
@@ -347,6 +362,13 @@ impl Analysis<'_, '_> {
         let mut basis_sizes = Vec::new();
         for (range, decompositions) in segments(f, params.segment_frames).zip(&self.decompositions) {
             let dim = 3 * range.len();
+            let slope = match params.basis_size {
+                BasisSize::Lagrangian(rho) => {
+                    let clusters = decompositions.iter().zip(&self.members).map(|(d, m)| (d, m.len(), vector_cost(rho, dim, m.len())));
+                    pca::equal_slope(clusters, p.edge_length, params.pca_error)
+                }
+                BasisSize::Equation3 => 0.0,
+            };
             let quantised: Option<Vec<QuantisedBasis>> = self
                 .members
                 .par_iter()
@@ -354,7 +376,8 @@ impl Analysis<'_, '_> {
                 .zip(decompositions.par_iter())
                 .map(|((m, &step), dec)| {
                     let mean_step = step / (dim as f64).sqrt();
-                    let pca = dec.truncate(&p.cluster_rows(m, range.clone()), p.edge_length, params.pca_error);
+                    let rows = p.cluster_rows(m, range.clone());
+                    let pca = truncate(dec, &rows, p.edge_length, params, dim, m.len(), slope);
                     dec.release(self.spare);
                     basis::quantise(&pca, params, mean_step, step, m.len())
                 })
@@ -504,6 +527,11 @@ fn check_params(p: &Params) -> Result<(), CodecError> {
             p.basis_step_bits(),
             p.feature_step_bits()
         ));
+    }
+    if let BasisSize::Lagrangian(rho) = p.basis_size {
+        if !(rho.is_finite() && rho >= 0.0) {
+            return bad(format!("equal-slope basis sizes: ρ {rho} must be a finite number ≥ 0"));
+        }
     }
     if p.segment_frames == 0 || p.segment_frames > super::MAX_SEGMENT_FRAMES as usize {
         return bad(format!("segment length {} must be in 1..={}", p.segment_frames, super::MAX_SEGMENT_FRAMES));

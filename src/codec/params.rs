@@ -31,6 +31,9 @@ pub struct Params {
     /// offset from the optimum. Encoder only: the stream carries every step exponent.
     #[serde(skip_serializing_if = "is_false")]
     pub rd_basis_steps: bool,
+    /// How each cluster's basis size N_c is chosen (equation 3 by default).
+    #[serde(skip_serializing_if = "BasisSize::is_equation3")]
+    pub basis_size: BasisSize,
     /// Longest segment, in frames; longer clips are cut and coded one segment after another.
     pub segment_frames: usize,
     /// Upper bound on the basis size of any cluster.
@@ -45,6 +48,26 @@ pub struct Params {
     /// the codec's doing (it keeps any order it is given): `pipeline::encode` applies it to
     /// the whole primitive (every attribute and the indices) before encoding.
     pub reorder_vertices: bool,
+}
+
+/// The rule for the basis size of each cluster. Encoder only: the stream carries every N_c.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub enum BasisSize {
+    /// Equation 3: the smallest N whose error is at most `pca_error`, in every cluster alike.
+    Equation3,
+    /// Equal slope (rate–distortion): vector j of cluster c is kept while its gain λ_j (the
+    /// squared error it takes off, V_c · rms_j²) is at least μ times its cost, D = 3F basis
+    /// samples at ρ coefficients' bits each and V_c coefficients; μ is where equation 3 at
+    /// `pca_error` would end the clusters on average. Equation 3 treats a cluster of 40
+    /// vertices like one of 2,000; a vector of the small one costs its basis for few
+    /// coefficients. ρ: bits of a basis sample over bits of a coefficient.
+    Lagrangian(f64),
+}
+
+impl BasisSize {
+    fn is_equation3(&self) -> bool {
+        *self == BasisSize::Equation3
+    }
 }
 
 fn is_zero(x: &i8) -> bool {
@@ -105,6 +128,7 @@ impl Default for Params {
             basis_bits: 11,
             basis_quarters: 0,
             rd_basis_steps: false,
+            basis_size: BasisSize::Equation3,
             segment_frames: 256,
             max_basis: 200,
             edge_adaptive_steps: true,

@@ -51,6 +51,13 @@ pub struct Decomposition {
     curve: Mutex<ErrorCurve>,
 }
 
+/// Where a truncation stops: at an equation-3 error, or at a basis size.
+#[derive(Clone, Copy)]
+enum Stop {
+    Error(f64),
+    Count(usize),
+}
+
 #[derive(Default)]
 struct ErrorCurve {
     edge_length: f64,
@@ -93,17 +100,54 @@ impl Decomposition {
     /// The smallest basis whose equation-3 error on `rows` (the rows it was computed from)
     /// is at most `threshold`.
     pub fn truncate(&self, rows: &[f32], edge_length: f64, threshold: f64) -> ClusterPca {
+        self.truncate_by(rows, edge_length, Stop::Error(threshold))
+    }
+
+    /// The first `count` vectors (fewer where the rank or `max_basis` runs out): a basis
+    /// size chosen by another rule than equation 3.
+    pub fn truncate_to(&self, rows: &[f32], edge_length: f64, count: usize) -> ClusterPca {
+        self.truncate_by(rows, edge_length, Stop::Count(count))
+    }
+
+    /// The eigenvalues λ_j = Σ_i y_ij² (n · rms_j²) of the directions before the rank: what
+    /// vector j takes off the cluster's squared error, known without a pass over the rows.
+    pub fn gains(&self) -> &[f64] {
+        &self.values[..self.usable()]
+    }
+
+    /// The basis size at equal slope: vectors are taken while λ_j ≥ `slope` · `cost`, the
+    /// gain of each paying for its bits (λ_j fall, so the first that does not ends it).
+    pub fn count_at_slope(&self, slope: f64, cost: f64) -> usize {
+        let gains = self.gains();
+        gains.iter().position(|&g| g < slope * cost).unwrap_or(gains.len())
+    }
+
+    /// λ / cost where equation 3 at `threshold` (as the eigenvalues estimate it, for `n`
+    /// rows) ends this cluster's basis: between the last vector it takes and the first it
+    /// leaves. `None` without any direction.
+    fn slope_at(&self, n: usize, edge_length: f64, threshold: f64, cost: f64) -> Option<f64> {
+        let gains = self.gains();
+        let last = gains.len().checked_sub(1)?;
+        let count = self.estimated_count(n, edge_length, threshold).min(last + 1);
+        let (a, b) = (gains[count.saturating_sub(1)], gains[count.min(last)]);
+        Some((a * b).sqrt() / cost)
+    }
+
+    fn truncate_by(&self, rows: &[f32], edge_length: f64, stop: Stop) -> ClusterPca {
         let mut curve = lock(&self.curve);
         if curve.edge_length != edge_length || curve.errors.is_empty() {
             *curve = ErrorCurve { edge_length, errors: vec![centred_error(rows, self.dim, &self.mean, edge_length)], ..Default::default() };
             curve.complete = self.values.is_empty();
         }
         let mut held = lock(&self.held);
-        let known = curve.errors.iter().position(|&e| e <= threshold);
+        let known = match stop {
+            Stop::Error(threshold) => curve.errors.iter().position(|&e| e <= threshold),
+            Stop::Count(c) => (c < curve.errors.len()).then_some(c),
+        };
         let chosen = match known {
             Some(n) => n,
             None if curve.complete => curve.errors.len() - 1,
-            None => self.extend(&mut curve, &mut held, rows, threshold),
+            None => self.extend(&mut curve, &mut held, rows, stop),
         };
         self.hold_at_least(&mut held, rows, chosen);
         curve.last = chosen;
@@ -182,7 +226,7 @@ impl Decomposition {
     /// added to each vector's sum in the elements' column-major order. Those are the
     /// operations, in the order, of subtracting one vector at a time from a held residual:
     /// the same bits.
-    fn extend(&self, curve: &mut ErrorCurve, held: &mut DMatrix<f64>, rows: &[f32], threshold: f64) -> usize {
+    fn extend(&self, curve: &mut ErrorCurve, held: &mut DMatrix<f64>, rows: &[f32], stop: Stop) -> usize {
         let dim = self.dim;
         let n = rows.len() / dim;
         let scale = 1.0 / (curve.edge_length.max(f64::MIN_POSITIVE) * (n * dim).max(1) as f64);
@@ -192,7 +236,10 @@ impl Decomposition {
         while known < usable {
             // The round ends a little past where the eigenvalues say the error falls under the
             // threshold, and at least doubles the vectors, so that a poor guess costs few rounds.
-            let guess = self.estimated_count(n, curve.edge_length, threshold);
+            let guess = match stop {
+                Stop::Error(threshold) => self.estimated_count(n, curve.edge_length, threshold),
+                Stop::Count(c) => c,
+            };
             let mut end = usable.min((guess + 4).max(2 * known + 8));
             // The directions held come first: more are computed again only when those run out.
             if held.ncols() > known {
@@ -229,13 +276,39 @@ impl Decomposition {
                 curve.rms.push((nalgebra::DVector::from_column_slice(&y[j]).norm_squared() / n as f64).sqrt());
                 curve.errors.push(sums[j] * scale);
             }
-            if let Some(p) = curve.errors[known + 1..].iter().position(|&x| x <= threshold) {
-                return known + 1 + p;
+            match stop {
+                Stop::Error(threshold) => {
+                    if let Some(p) = curve.errors[known + 1..].iter().position(|&x| x <= threshold) {
+                        return known + 1 + p;
+                    }
+                }
+                Stop::Count(c) if c < curve.errors.len() => return c,
+                Stop::Count(_) => {}
             }
             known = end;
         }
         curve.complete = true;
         curve.errors.len() - 1
+    }
+}
+
+/// The slope of the equal-slope basis sizes ([`Decomposition::count_at_slope`]) for one
+/// segment's clusters (each with its row count and the cost of one of its vectors): where
+/// equation 3 at `threshold` would end them, on average in ln, weighted by rows. So the
+/// threshold keeps its scale whatever the animation, and a larger one still takes fewer
+/// vectors. Infinite (no vector) when no cluster has a direction.
+pub fn equal_slope<'d>(clusters: impl Iterator<Item = (&'d Decomposition, usize, f64)>, edge_length: f64, threshold: f64) -> f64 {
+    let (mut sum, mut weight) = (0.0, 0.0);
+    for (d, n, cost) in clusters {
+        if let Some(g) = d.slope_at(n, edge_length, threshold, cost).filter(|&g| g > 0.0) {
+            sum += n as f64 * g.ln();
+            weight += n as f64;
+        }
+    }
+    if weight > 0.0 {
+        (sum / weight).exp()
+    } else {
+        f64::INFINITY
     }
 }
 
@@ -547,6 +620,29 @@ mod tests {
         assert_eq!(lock(&r.held).ncols(), (first + 20).min(40));
         r.release(false);
         assert_eq!(lock(&r.held).ncols(), (first + first / 2 + 8).min(first + 20).min(40));
+    }
+
+    #[test]
+    fn a_truncation_to_a_count_is_the_threshold_truncation_of_that_count() {
+        let (n, dim) = (300, 60);
+        let rows = noisy_rows(n, dim);
+        let d = decompose(&rows, dim, 40);
+        let by_error = decompose(&rows, dim, 40);
+        for &t in &[0.05, 1e-3, 1e-4] {
+            let want = by_error.truncate(&rows, 0.5, t);
+            let got = d.truncate_to(&rows, 0.5, want.basis.ncols());
+            assert_eq!(got.basis, want.basis);
+            assert_eq!(got.error.to_bits(), want.error.to_bits());
+            assert_eq!(got.coefficient_rms, want.coefficient_rms);
+        }
+        // The gains are n · rms², falling; a steeper slope takes fewer vectors.
+        let all = d.truncate_to(&rows, 0.5, 40);
+        for (g, r) in d.gains().iter().zip(&all.coefficient_rms) {
+            assert!((g - n as f64 * r * r).abs() <= 1e-6 * g.max(1.0));
+        }
+        assert!(d.gains().windows(2).all(|w| w[0] >= w[1]));
+        let slope = equal_slope(std::iter::once((&d, n, 100.0)), 0.5, 1e-3);
+        assert!(d.count_at_slope(slope * 4.0, 100.0) <= d.count_at_slope(slope, 100.0));
     }
 
     #[test]

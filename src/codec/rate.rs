@@ -5,7 +5,8 @@
 //! best point of a shape sits where the target is just met, and a secant search on
 //! ln(error) against the log of the targeted measure finds it in a few encodes. The search
 //! first steps the feature bits from 11 until the target lies within the error's range,
-//! then refines the shape move by move (feature bits ± 1, K doubled or halved, basis bits
+//! then refines the shape move by move (where the bases outweigh the coefficients, basis
+//! sizes at equal slope first; feature bits ± 1, K doubled or halved, basis bits
 //! ± 1; then ½ bits, which the stream carries as well as whole ones), solving for the error
 //! again after each move and keeping a move when it does better. Then *shifts* that want
 //! other bits (K ×4/3 and ×0.75, the rate–distortion basis step rule): each is judged after
@@ -19,7 +20,7 @@
 //! default way ([`super::signal::default_mode`]), against the original.
 
 use super::encoder::{prepare, Analysis, Encoded, Prepared};
-use super::{CodecError, Params};
+use super::{BasisSize, CodecError, Params};
 use crate::animation::Animation;
 use crate::deblock::DeblockParams;
 use crate::metrics::{self, MetricsError, StedContext, StedParams};
@@ -174,6 +175,9 @@ const POLISH_STEPS: usize = 2;
 const POLISH_AIM: f64 = 0.002;
 /// The rate–distortion rule's first offset from its optimum, in quarter bits.
 const RD_OFFSET: i32 = -8;
+/// Bits of a basis sample over bits of a coefficient for the equal-slope basis sizes (pcow's
+/// grid: ρ 0.77, 1 and 2 within 0.1%).
+const SIZES_RHO: f64 = 1.0;
 
 /// Everything but the PCA error: the search solves for the error with these fixed.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -186,6 +190,8 @@ struct Shape {
     /// The rate–distortion basis step rule ([`Params::rd_basis_steps`]), where `delta_q` is
     /// the offset from the optimum.
     rd: bool,
+    /// Basis sizes at equal slope ([`BasisSize::Lagrangian`]) instead of equation 3.
+    sizes: bool,
 }
 
 impl Shape {
@@ -199,6 +205,7 @@ impl Shape {
             basis_bits: basis_q.div_euclid(4) as u8,
             basis_quarters: basis_q.rem_euclid(4) as i8,
             rd_basis_steps: self.rd || base.rd_basis_steps,
+            basis_size: if self.sizes { BasisSize::Lagrangian(SIZES_RHO) } else { base.basis_size },
             ..base.clone()
         }
     }
@@ -323,7 +330,7 @@ struct Search<'s, 'a> {
 impl<'s, 'a> Search<'s, 'a> {
     fn run(&mut self) -> Result<RateOutcome, RateError> {
         let base = &self.options.base;
-        let mut shape = Shape { clusters: base.clusters, feature_q: 4 * 11, delta_q: 0, rd: false };
+        let mut shape = Shape { clusters: base.clusters, feature_q: 4 * 11, delta_q: 0, rd: false, sizes: false };
         let mut error = paired_error(11);
         // First the feature bits: step them until the target lies inside the PCA error's
         // range, solving for the error at each.
@@ -389,6 +396,9 @@ impl<'s, 'a> Search<'s, 'a> {
             if sections.basis > sections.features {
                 let halve = coarse.remove(3);
                 coarse.insert(0, halve);
+                // There, too, a small cluster's vector costs its basis for few coefficients:
+                // basis sizes at equal slope, first (pcow's grid: 2–4% at the same bits).
+                coarse.insert(0, ("equal-slope basis sizes", Box::new(|s: Shape| (!s.sizes).then_some(Shape { sizes: true, ..s }))));
             }
             // Between whole bits, the feature step moves alone (the basis bits stay): a
             // coarser feature step wants the basis no coarser.
@@ -848,7 +858,7 @@ impl<'s, 'a> Search<'s, 'a> {
                 let within: Vec<&Trial> = self.trials.iter().filter(|t| t.bpfv <= b).collect();
                 if within.is_empty() {
                     // Below the stream's fixed cost: say what the coarsest stream costs.
-                    let coarse = Shape { clusters: 1, feature_q: BITS_MIN, delta_q: 0, rd: false };
+                    let coarse = Shape { clusters: 1, feature_q: BITS_MIN, delta_q: 0, rd: false, sizes: false };
                     let nearest = match self.trial(coarse, ERROR_MAX, "coarsest") {
                         Ok(i) => self.trials[i].bpfv.min(smallest),
                         Err(_) => smallest,
@@ -884,7 +894,7 @@ impl<'s, 'a> Search<'s, 'a> {
             }
             Target::Sted(_) | Target::Kg(_) => {
                 // Report the finest setting's error when the search did not reach the end.
-                let fine = Shape { clusters: self.options.base.clusters, feature_q: BITS_MAX, delta_q: 4, rd: false };
+                let fine = Shape { clusters: self.options.base.clusters, feature_q: BITS_MAX, delta_q: 4, rd: false, sizes: false };
                 let _ = self.trial(fine, ERROR_MIN, "finest");
                 let kg_target = matches!(self.options.target, Target::Kg(_));
                 let nearest = self
