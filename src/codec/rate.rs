@@ -9,7 +9,8 @@
 //! sizes at equal slope first; feature bits ± 1, K doubled or halved, basis bits
 //! ± 1; then ½ bits, which the stream carries as well as whole ones), solving for the error
 //! again after each move and keeping a move when it does better. Then *shifts* that want
-//! other bits (K ×4/3 and ×0.75, the rate–distortion basis step rule): each is judged after
+//! other bits (K ×4/3 and ×0.75, the rate–distortion basis step rule; the rule first, and a
+//! larger budget, where the bases are heavy): each is judged after
 //! its ¼ bits are solved again from where it lands; then ¼ bits at the best shape, and a
 //! polish of the best trial's error toward the boundary. A solve stops early at a trial
 //! that, carried to the target's boundary, cannot beat the best. Clustering and PCA depend
@@ -143,6 +144,11 @@ const SATURATION: f64 = 0.35;
 /// [`ANALYSIS_COST`] trials (about its time against a trial's).
 const MAX_TRIALS: usize = 44;
 const ANALYSIS_COST: usize = 2;
+/// Trials more where the bases outweigh the coefficients, for the two moves only such files
+/// make: the equal-slope sizes (4–5 trials on pcow) and the rate–distortion rule's shift with
+/// its ¼ bits (about 10). Without them pcow's budget ran out before the rule (172,313 B
+/// against 169,654 with it).
+const HEAVY_TRIALS: usize = 14;
 /// Close enough: the targeted measure within this fraction under the target.
 const TOLERANCE: f64 = 0.012;
 /// A shape's solve stops at a feasible trial this near the boundary (ln units) that does no
@@ -178,6 +184,10 @@ const RD_OFFSET: i32 = -8;
 /// Bits of a basis sample over bits of a coefficient for the equal-slope basis sizes (pcow's
 /// grid: ρ 0.77, 1 and 2 within 0.1%).
 const SIZES_RHO: f64 = 1.0;
+/// The equal-slope sizes spend the basis where it pays, so the same STED comes at a larger PCA
+/// error: their move's solve starts from the best's error times this (pcow, K 24, 13 / 13
+/// bits: 0.00550 against equation 3's 0.00321 at the target).
+const SIZES_AIM: f64 = 1.7;
 
 /// Everything but the PCA error: the search solves for the error with these fixed.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -280,6 +290,7 @@ pub fn search(anim: &Animation, options: &RateOptions) -> Result<RateOutcome, Ra
         slack: 0.0,
         pinned: None,
         elasticity: None,
+        budget: MAX_TRIALS,
     };
     s.run()
 }
@@ -325,6 +336,8 @@ struct Search<'s, 'a> {
     pinned: Option<usize>,
     /// d ln(objective) / d ln(targeted measure) along the PCA error, as last measured.
     elasticity: Option<f64>,
+    /// Trials the search may spend ([`MAX_TRIALS`], more where the bases are heavy).
+    budget: usize,
 }
 
 impl<'s, 'a> Search<'s, 'a> {
@@ -336,7 +349,7 @@ impl<'s, 'a> Search<'s, 'a> {
         // range, solving for the error at each.
         let mut best = None;
         let mut tried_bits = Vec::new();
-        while best.is_none() && self.spent() < MAX_TRIALS {
+        while best.is_none() && self.spent() < self.budget {
             tried_bits.push(shape.feature_q);
             let (found, side) = self.solve(shape, error, "feature bits")?;
             if let Some(i) = found {
@@ -393,7 +406,9 @@ impl<'s, 'a> Search<'s, 'a> {
             // coefficients (few vertices against many frames), fewer clusters are tried first of
             // all moves, before the budget runs out.
             let sections = &self.encoded[b].as_ref().ok_or_else(|| CodecError::invalid_input("rate control: internal: the best trial's stream is gone"))?.report.sections;
-            if sections.basis > sections.features {
+            let basis_heavy = sections.basis > sections.features;
+            if basis_heavy {
+                self.budget += HEAVY_TRIALS;
                 let halve = coarse.remove(3);
                 coarse.insert(0, halve);
                 // There, too, a small cluster's vector costs its basis for few coefficients:
@@ -429,16 +444,21 @@ impl<'s, 'a> Search<'s, 'a> {
             // move is judged after its quarter bits are solved again from where it lands.
             // Then the rate–distortion rule, two basis bits coarser than its optimum (where the
             // grids of horse-gallop and pcow have their best offsets).
-            let shifts: Vec<Move> = vec![
+            let mut shifts: Vec<Move> = vec![
                 clusters("clusters ×4/3", 4, 3),
                 clusters("clusters ×0.75", 3, 4),
                 ("rate–distortion basis steps", Box::new(|s: Shape| (!s.rd).then_some(Shape { rd: true, delta_q: RD_OFFSET, ..s }))),
             ];
+            // Where the bases outweigh the coefficients the rule's coarser basis pays most (pcow's
+            // grid: −3.4% with equal-slope sizes), and a K shift costs an analysis: the rule first.
+            if basis_heavy {
+                shifts.rotate_right(1);
+            }
             // One step each (a second K ×4/3 on horse-gallop, 32 → 43, cost an analysis and
             // two trials for nothing, and left the rule's solve without budget).
             for (name, step) in shifts.iter() {
                 let Some(candidate) = step(shape) else { continue };
-                if self.spent() >= MAX_TRIALS || self.solved.contains(&candidate) {
+                if self.spent() >= self.budget || self.solved.contains(&candidate) {
                     continue;
                 }
                 self.incumbent = Some(b);
@@ -477,16 +497,19 @@ impl<'s, 'a> Search<'s, 'a> {
     /// they gain. Returns the best shape and its best trial.
     fn refine(&mut self, mut shape: Shape, mut b: usize, moves: &[Move]) -> Result<(Shape, usize), RateError> {
         let mut improved = true;
-        while improved && self.spent() < MAX_TRIALS {
+        while improved && self.spent() < self.budget {
             improved = false;
             for (name, step) in moves.iter() {
                 while let Some(candidate) = step(shape) {
-                    if self.spent() >= MAX_TRIALS || self.solved.contains(&candidate) {
+                    if self.spent() >= self.budget || self.solved.contains(&candidate) {
                         break;
                     }
                     // Warm start: one feature bit more or less pairs with twice or half the error.
                     self.incumbent = Some(b);
-                    let e = self.trials[b].params.pca_error * ((candidate.feature_q - shape.feature_q) as f64 / 4.0).exp2();
+                    let mut e = self.trials[b].params.pca_error * ((candidate.feature_q - shape.feature_q) as f64 / 4.0).exp2();
+                    if candidate.sizes && !shape.sizes {
+                        e *= SIZES_AIM;
+                    }
                     let won = self.solve(candidate, e, name)?.0.filter(|&i| self.better(i, b, MIN_GAIN));
                     if let Some(i) = won {
                         b = i;
@@ -668,7 +691,7 @@ impl<'s, 'a> Search<'s, 'a> {
         let mut last: Option<(f64, f64)> = None;
         let mut side = Side::Unknown;
         for _ in 0..ERROR_STEPS {
-            if self.spent() >= MAX_TRIALS {
+            if self.spent() >= self.budget {
                 break;
             }
             let i = self.trial(shape, x.exp(), stage)?;
@@ -699,7 +722,9 @@ impl<'s, 'a> Search<'s, 'a> {
             if let Some((lx, lh)) = last {
                 if (x - lx).abs() > 1e-9 {
                     let s = (h - lh) / (x - lx);
-                    saturating = s / guess < SATURATION;
+                    // A repeated stream is a plateau of the basis sizes, not the other bits'
+                    // bound: it says nothing of saturation.
+                    saturating = !repeated && s / guess < SATURATION;
                     // Keep the sign the axis promises; a flat or reversed step says nothing.
                     if s * slope > 0.0 && !saturating {
                         slope = s;
@@ -711,6 +736,7 @@ impl<'s, 'a> Search<'s, 'a> {
                 side = unmet;
                 break;
             }
+            let prev = last;
             last = Some((x, h));
             if feasible {
                 if h > -TOLERANCE {
@@ -738,8 +764,12 @@ impl<'s, 'a> Search<'s, 'a> {
                     t.clamp(l + 0.1 * (u - l), u - 0.1 * (u - l))
                 }
                 _ => {
-                    // Aim slightly inside the feasible side, and never jump more than ×8.
-                    let t = x - (h + 0.01) / slope;
+                    // Aim slightly inside the feasible side, and never jump more than ×8. A step
+                    // that gave the same stream was too short to change a basis size: twice it.
+                    let t = match prev {
+                        Some((px, _)) if repeated => x + 2.0 * (x - px),
+                        _ => x - (h + 0.01) / slope,
+                    };
                     t.clamp(x - 8f64.ln(), x + 8f64.ln()).clamp(lo, hi)
                 }
             };
