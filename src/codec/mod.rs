@@ -207,6 +207,9 @@ const RECONSTRUCT_WINDOW: usize = 32;
 /// its own), so every machine decodes the same bits. The speed comes from the loop nest:
 /// blocks of vertices share each column load, the inner loop over the column is contiguous and
 /// vectorises, and results go straight to the output as f32 (no f64 copy of the segment).
+/// (The segment's parts come apart, as [`reconstruct_window`] takes them: the decoder's
+/// segments and the tests' hold them in different structures.)
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn reconstruct(
     bases: &[ClusterBasis],
     members: &[Vec<usize>],
