@@ -118,6 +118,11 @@ enum Command {
         /// Preset for the settings below.
         #[arg(long, value_enum, default_value = "medium")]
         quality: QualityArg,
+        /// Settings from a JSON file instead of the preset: a report of `encode --json` or
+        /// `--report` (e.g. the settings rate control chose, to encode similar files with them
+        /// without a search) or its `params` object. The flags below override it.
+        #[arg(long, value_name = "FILE", conflicts_with_all = ["quality", "target"])]
+        params: Option<PathBuf>,
         /// Tolerated PCA error (equation 3 of the paper: mean trajectory error / mean edge length).
         #[arg(long)]
         error: Option<f64>,
@@ -460,6 +465,7 @@ fn run(command: Command) -> Result<()> {
             inputs,
             output,
             quality,
+            params: params_file,
             error,
             clusters,
             feature_bits,
@@ -475,8 +481,14 @@ fn run(command: Command) -> Result<()> {
             report,
             json,
         } => {
-            let mut params = params_of(quality);
-            params.reorder_vertices = reorder;
+            let mut params = match &params_file {
+                Some(path) => {
+                    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+                    pipeline::params_from_json(&text, &path.display().to_string()).map_err(|e| e.to_string())?
+                }
+                None => params_of(quality),
+            };
+            params.reorder_vertices |= reorder;
             if let Some(x) = error {
                 params.pca_error = x;
             }

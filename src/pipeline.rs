@@ -8,7 +8,7 @@ use crate::deblock::{DeblockError, DeblockParams};
 use crate::gltf::{self, extension, AnimationRef, Document, GltfError, Layout, ReadOptions};
 use crate::metrics::{self, MetricsError, StedContext, StedParams};
 use crate::seq::{self, SeqError};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use serde_json::json;
 use std::path::Path;
 use std::time::Instant;
@@ -569,4 +569,30 @@ pub fn decode(doc: &Document, mode: Option<DeblockMode>, params: &DeblockParams)
     let mut out = doc.clone();
     extension::fill(&mut out, &decoded)?;
     Ok((out, decoded))
+}
+
+/// Encoder settings from JSON text: either a [`Params`] object, or a report of `encode --json`
+/// or `--report` whose items all have the same `params` (e.g. the settings rate control chose,
+/// to encode other files with them without a search). `file` names the text in errors.
+pub fn params_from_json(text: &str, file: &str) -> Result<Params, Error> {
+    let bad = |msg: String| Error::Input(format!("{file}: {msg}"));
+    let value: serde_json::Value = serde_json::from_str(text).map_err(|e| bad(format!("not JSON: {e}")))?;
+    let parse = |v: &serde_json::Value, at: &str| {
+        Params::deserialize(v).map_err(|e| bad(format!("{at}: not encoder settings: {e}")))
+    };
+    let Some(files) = value.get("files") else { return parse(&value, "$") };
+    let mut found: Option<(String, Params)> = None;
+    for (i, f) in files.as_array().map(Vec::as_slice).unwrap_or_default().iter().enumerate() {
+        for (j, item) in f.get("items").and_then(|x| x.as_array()).map(Vec::as_slice).unwrap_or_default().iter().enumerate() {
+            let at = format!("$.files[{i}].items[{j}].params");
+            let Some(p) = item.get("params") else { return Err(bad(format!("{at}: missing"))) };
+            let p = parse(p, &at)?;
+            match &found {
+                None => found = Some((at, p)),
+                Some((first, q)) if *q != p => return Err(bad(format!("{at} differs from {first}: one setting per run"))),
+                Some(_) => {}
+            }
+        }
+    }
+    found.map(|(_, p)| p).ok_or_else(|| bad("$.files: a report without items".to_string()))
 }

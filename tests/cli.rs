@@ -172,3 +172,44 @@ fn many_inputs() {
     assert_eq!(files_in(&d.join("out2")), vec!["a.glb"]);
     assert_valid(&d.join("out2"), &["a.glb"]);
 }
+
+/// Rate control's choice, read back with `--params` from its JSON report or as the `params`
+/// object alone, gives the same file without a search; a flag overrides it; a misspelt field,
+/// items with different settings and a target beside it are refused.
+#[test]
+fn params_from_a_report_repeat_rate_controls_choice() {
+    let dir = support::tempdir();
+    let sample = Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/waving_cloth.glb");
+    let s = sample.to_str().unwrap();
+    let report = ok(dir.path(), &["encode", s, "-o", "searched.glb", "--target-sted", "0.006", "--reorder", "--json"]);
+    std::fs::write(dir.path().join("report.json"), &report).unwrap();
+    ok(dir.path(), &["encode", s, "-o", "again.glb", "--params", "report.json"]);
+    let bytes = |n: &str| std::fs::read(dir.path().join(n)).unwrap();
+    assert!(bytes("searched.glb") == bytes("again.glb"), "--params from the report gave another file");
+
+    let j: Value = serde_json::from_str(&report).unwrap();
+    let params = &j["files"][0]["items"][0]["params"];
+    std::fs::write(dir.path().join("params.json"), params.to_string()).unwrap();
+    ok(dir.path(), &["encode", s, "-o", "object.glb", "--params", "params.json"]);
+    assert!(bytes("searched.glb") == bytes("object.glb"), "--params from the params object gave another file");
+
+    let k = params["clusters"].as_u64().unwrap() + 1;
+    let out: Value = serde_json::from_str(&ok(dir.path(), &["encode", s, "-o", "more.glb", "--params", "params.json", "--clusters", &k.to_string(), "--json"])).unwrap();
+    assert_eq!(out["files"][0]["items"][0]["params"]["clusters"].as_u64(), Some(k));
+
+    let mut misspelt = params.clone();
+    misspelt["feature_bitz"] = Value::from(11);
+    std::fs::write(dir.path().join("misspelt.json"), misspelt.to_string()).unwrap();
+    let err = fails(dir.path(), &["encode", s, "-o", "x.glb", "--params", "misspelt.json"], 1);
+    assert!(err.contains("misspelt.json") && err.contains("feature_bitz"), "{err}");
+
+    let mut two = j.clone();
+    let mut other = two["files"][0]["items"][0].clone();
+    other["params"]["clusters"] = Value::from(k);
+    two["files"][0]["items"].as_array_mut().unwrap().push(other);
+    std::fs::write(dir.path().join("two.json"), two.to_string()).unwrap();
+    let err = fails(dir.path(), &["encode", s, "-o", "x.glb", "--params", "two.json"], 1);
+    assert!(err.contains("$.files[0].items[1].params differs from $.files[0].items[0].params"), "{err}");
+
+    fails(dir.path(), &["encode", s, "-o", "x.glb", "--params", "report.json", "--target-sted", "0.01"], 2);
+}

@@ -1,9 +1,12 @@
 //! Encoder parameters and the quality presets.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// What the encoder is asked to do. The decoder needs none of this: what it needs is in the stream.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+/// Read back from JSON (`--params`: a report's `params`) with the fields that reports leave out
+/// at their defaults; an unknown field is an error, so that a misspelt one is not ignored.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Params {
     /// Tolerated average PCA error (equation 3 of the paper): mean absolute trajectory
     /// error over the average edge length. Each cluster takes the smallest basis size N
@@ -15,24 +18,24 @@ pub struct Params {
     pub feature_bits: u8,
     /// Quarter bits added to `feature_bits` (step = diagonal / 2^(bits + quarters/4)): the
     /// stream carries the step itself, so rate control may place it between whole bits.
-    #[serde(skip_serializing_if = "is_zero")]
+    #[serde(skip_serializing_if = "is_zero", default)]
     pub feature_quarters: i8,
     /// Basis quantisation: the most important basis vector of a cluster is quantised with
     /// step 2^-bits; less important ones with coarser steps in proportion to their
     /// coefficients' spread, so that each contributes alike to the error.
     pub basis_bits: u8,
     /// Quarter bits added to `basis_bits` (each vector's step exponent is in quarter bits).
-    #[serde(skip_serializing_if = "is_zero")]
+    #[serde(skip_serializing_if = "is_zero", default)]
     pub basis_quarters: i8,
     /// Basis steps from the rate–distortion optimum instead of the spread rule: vector j of
     /// cluster c gets step δ_c / (√V_c · rms_j) (δ_c the cluster's feature step, V_c its
     /// vertex count, rms_j the RMS of vector j's coefficients; the Lagrangian optimum for
     /// squared error), made 2^(feature bits − basis bits) times that, so the basis bits are an
     /// offset from the optimum. Encoder only: the stream carries every step exponent.
-    #[serde(skip_serializing_if = "is_false")]
+    #[serde(skip_serializing_if = "is_false", default)]
     pub rd_basis_steps: bool,
     /// How each cluster's basis size N_c is chosen (equation 3 by default).
-    #[serde(skip_serializing_if = "BasisSize::is_equation3")]
+    #[serde(skip_serializing_if = "BasisSize::is_equation3", default)]
     pub basis_size: BasisSize,
     /// Longest segment, in frames; longer clips are cut and coded one segment after another.
     pub segment_frames: usize,
@@ -51,9 +54,10 @@ pub struct Params {
 }
 
 /// The rule for the basis size of each cluster. Encoder only: the stream carries every N_c.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub enum BasisSize {
     /// Equation 3: the smallest N whose error is at most `pca_error`, in every cluster alike.
+    #[default]
     Equation3,
     /// Equal slope (rate–distortion): vector j of cluster c is kept while its gain λ_j (the
     /// squared error it takes off, V_c · rms_j²) is at least μ times its cost, D = 3F basis
@@ -135,5 +139,23 @@ impl Default for Params {
             signal_deblocking: true,
             reorder_vertices: false,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// What a report writes reads back as the same settings, with the fields it leaves out at
+    /// their defaults and those it writes only when set (quarters, the step rule, the sizes).
+    #[test]
+    fn json_reads_back_what_reports_write() {
+        let plain = Params::preset(Quality::Medium);
+        let rich = Params { feature_quarters: 2, basis_quarters: -1, rd_basis_steps: true, basis_size: BasisSize::Lagrangian(1.0), ..plain.clone() };
+        for p in [plain, rich] {
+            let text = serde_json::to_string(&p).unwrap();
+            assert_eq!(serde_json::from_str::<Params>(&text).unwrap(), p, "{text}");
+        }
+        assert!(serde_json::from_str::<Params>(r#"{"pca_error": 0.01}"#).is_err());
     }
 }
