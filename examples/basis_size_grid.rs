@@ -1,5 +1,5 @@
 //! Scratch: bytes at a target STED for basis-size rules, at one shape (K and bits).
-//! `basis_size_grid FILE STED K FB FQ BB BQ RD RULE…` (RULE: eq3, lag:ρ, sc:α)
+//! `basis_size_grid FILE STED K FB FQ BB BQ RD RULE…` (RULE: eq3, or lag:ρ for equal-slope sizes; the scaled-threshold rule it once had did not pay and is gone)
 use coddyac::codec::rate;
 use coddyac::codec::{self, BasisSize, Params};
 use coddyac::metrics::StedContext;
