@@ -541,7 +541,7 @@ fn run(command: Command) -> Result<()> {
                     let r = (|| {
                         let mut l = pipeline::load(input, &opts).map_err(|e| e.to_string())?;
                         l.drop_replaced_data().map_err(|e| e.to_string())?;
-                        let (doc, reports) = pipeline::encode_settings(&l, &settings, &input.display().to_string(), fallback).map_err(|e| e.to_string())?;
+                        let (doc, reports) = pipeline::encode_owned(l, &settings, &input.display().to_string(), fallback).map_err(|e| e.to_string())?;
                         save(&doc, &out, &[input])?;
                         let size = std::fs::metadata(&out).map(|m| m.len()).unwrap_or(0);
                         Ok((out, size, reports))

@@ -348,6 +348,16 @@ pub enum Settings {
     Target(rate::RateOptions),
 }
 
+impl Settings {
+    /// Whether the vertices are renumbered into the coding order before encoding.
+    pub fn reorder_vertices(&self) -> bool {
+        match self {
+            Settings::Fixed(p) => p.reorder_vertices,
+            Settings::Target(o) => o.base.reorder_vertices,
+        }
+    }
+}
+
 /// Encodes every item of `loaded` into a compressed document.
 pub fn encode(loaded: &Loaded, params: &Params, file: &str) -> Result<(Document, Vec<ItemReport>), Error> {
     encode_with(loaded, params, file, false)
@@ -361,12 +371,22 @@ pub fn encode_with(loaded: &Loaded, params: &Params, file: &str, fallback: bool)
 
 /// [`encode_with`] with the settings fixed or found by rate control.
 pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallback: bool) -> Result<(Document, Vec<ItemReport>), Error> {
-    let reorder = match settings {
-        Settings::Fixed(p) => p.reorder_vertices,
-        Settings::Target(o) => o.base.reorder_vertices,
-    };
-    let reordered;
-    let loaded = if reorder { reordered = reorder_vertices(loaded, file)?; &reordered } else { loaded };
+    if settings.reorder_vertices() {
+        encode_in_order(&reorder_vertices(loaded, file)?, settings, file, fallback)
+    } else {
+        encode_in_order(loaded, settings, file, fallback)
+    }
+}
+
+/// [`encode_settings`] taking the input, which is then renumbered in place (no second copy
+/// of the frames).
+pub fn encode_owned(loaded: Loaded, settings: &Settings, file: &str, fallback: bool) -> Result<(Document, Vec<ItemReport>), Error> {
+    let loaded = if settings.reorder_vertices() { into_coding_order(loaded, file)? } else { loaded };
+    encode_in_order(&loaded, settings, file, fallback)
+}
+
+/// [`encode_settings`] of an input already in the order asked (renumbered or not).
+fn encode_in_order(loaded: &Loaded, settings: &Settings, file: &str, fallback: bool) -> Result<(Document, Vec<ItemReport>), Error> {
     // The per-frame document without the frames' data (what `attach` leaves of them): the slots
     // come from it and the streams go into it at the end. With `fallback` the file keeps the
     // frames, and that document is built in full at the end instead (holding it through the
@@ -528,9 +548,31 @@ pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallbac
 /// renumbered on its own (shared accessors, flipbooks, …): encode without reordering then.
 pub fn reorder_vertices(loaded: &Loaded, file: &str) -> Result<Loaded, Error> {
     let mut doc = loaded.doc.clone();
-    let mut items = loaded.items.clone();
+    let orders = renumber(&mut doc, &loaded.items, file)?;
+    let mut items = Vec::with_capacity(loaded.items.len());
+    for ((r, a), order) in loaded.items.iter().zip(&orders) {
+        items.push((r.clone(), permute(a, order, file)?));
+    }
+    Ok(Loaded { doc, items, input_bytes: loaded.input_bytes })
+}
+
+/// [`reorder_vertices`] taking the input: each item is renumbered in its place, so the
+/// frames are not held twice through the encode (the CLI's path; `--reorder` held a second
+/// copy of them, and made a third while renumbering).
+pub fn into_coding_order(mut loaded: Loaded, file: &str) -> Result<Loaded, Error> {
+    let orders = renumber(&mut loaded.doc, &loaded.items, file)?;
+    for ((_, a), order) in loaded.items.iter_mut().zip(&orders) {
+        *a = permute(a, order, file)?;
+    }
+    Ok(loaded)
+}
+
+/// Renumbers the vertices of every item's primitive in `doc` into the coding order of its
+/// first clip; returns each item's order.
+fn renumber(doc: &mut Document, items: &[(AnimationRef, Animation)], file: &str) -> Result<Vec<Vec<u32>>, Error> {
     let mut done: Vec<((usize, usize), Vec<u32>)> = Vec::new();
-    for (r, a) in items.iter_mut() {
+    let mut orders = Vec::with_capacity(items.len());
+    for (r, a) in items {
         let key = (r.mesh, r.primitive);
         if r.layout == Layout::Flipbook {
             return Err(Error::Input(format!(
@@ -542,14 +584,18 @@ pub fn reorder_vertices(loaded: &Loaded, file: &str) -> Result<Loaded, Error> {
             Some(d) => d.1.clone(),
             None => {
                 let order = codec::order::coding_order(a).map_err(|source| Error::Codec { file: file.to_string(), source })?;
-                gltf::reorder::reorder_primitive(&mut doc, r.mesh, r.primitive, &order)?;
+                gltf::reorder::reorder_primitive(doc, r.mesh, r.primitive, &order)?;
                 done.push((key, order.clone()));
                 order
             }
         };
-        *a = codec::order::permute(a, &order).map_err(|source| Error::Codec { file: file.to_string(), source })?;
+        orders.push(order);
     }
-    Ok(Loaded { doc, items, input_bytes: loaded.input_bytes })
+    Ok(orders)
+}
+
+fn permute(a: &Animation, order: &[u32], file: &str) -> Result<Animation, Error> {
+    codec::order::permute(a, order).map_err(|source| Error::Codec { file: file.to_string(), source })
 }
 
 /// Decodes every stream of a compressed document into standard glTF.

@@ -299,6 +299,10 @@ fn synthetic_attributes_stay_with_their_vertices() {
     // multiset; the morph targets moved with them; the mesh is the same.
     let reordered = pipeline::reorder_vertices(&loaded, "synthetic.glb").unwrap();
     let rd = &reordered.doc;
+    // The CLI's path, which renumbers the input in its place, gives the same input.
+    let again = pipeline::load(&input, &ReadOptions::default()).unwrap();
+    let in_place = pipeline::into_coding_order(again, "synthetic.glb").unwrap();
+    assert!(in_place.doc == reordered.doc && in_place.items == reordered.items, "renumbered in place differs");
     let (t_src, t_new) = (tuples(&src, &attribute(&src, "POSITION")), tuples(rd, &attribute(rd, "POSITION")));
     for (new, &old) in order.iter().enumerate() {
         assert_eq!(t_new[new], t_src[old as usize], "vertex {new} (was {old})");

@@ -82,10 +82,14 @@ pub fn permute(anim: &Animation, order: &[u32]) -> Result<Animation, CodecError>
             positions.extend_from_slice(&frame[old as usize * 3..old as usize * 3 + 3]);
         }
     }
+    // Field by field: `..anim.clone()` would copy the frames once more only to drop them.
     Ok(Animation {
+        vertex_count: anim.vertex_count,
+        frame_count: anim.frame_count,
         positions,
         triangles: anim.triangles.iter().map(|t| t.map(|i| inv[i as usize])).collect(),
-        ..anim.clone()
+        times: anim.times.clone(),
+        source: anim.source.clone(),
     })
 }
 
