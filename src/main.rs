@@ -3,7 +3,7 @@
 //! Exit codes: 0 success, 1 bad input or a failed job, 2 usage error.
 
 use clap::{Parser, Subcommand, ValueEnum};
-use coddyac::codec::{rate, Params, Quality};
+use coddyac::codec::{rate, BasisSize, Params, Quality};
 use coddyac::deblock::DeblockParams;
 use coddyac::gltf::{Document, ReadOptions};
 use coddyac::metrics::{StedContext, StedParams};
@@ -129,12 +129,22 @@ enum Command {
         /// Number of clusters K.
         #[arg(long)]
         clusters: Option<usize>,
-        /// Feature-vector quantisation bits (step = bounding-box diagonal / 2^bits).
+        /// Feature-vector quantisation bits (step = bounding-box diagonal / 2^bits), in
+        /// quarter bits: 12, 12.25, 12.5 or 12.75 (as rate control reports them).
+        #[arg(long, value_parser = parse_bits, value_name = "BITS")]
+        feature_bits: Option<(u8, i8)>,
+        /// Basis quantisation bits, in quarter bits (10.25, …).
+        #[arg(long, value_parser = parse_bits, value_name = "BITS")]
+        basis_bits: Option<(u8, i8)>,
+        /// Basis steps from the rate–distortion optimum (δ_c / (√V_c · rms_j)) instead of the
+        /// coefficient-spread rule; the basis bits are then an offset from the optimum.
         #[arg(long)]
-        feature_bits: Option<u8>,
-        /// Basis quantisation bits.
-        #[arg(long)]
-        basis_bits: Option<u8>,
+        rd_basis_steps: bool,
+        /// How each cluster's basis size is chosen: `equation3` (the paper: one error
+        /// threshold for all clusters) or `equal-slope[:RHO]` (vectors kept while their gain
+        /// pays their cost; RHO, default 1, is a basis sample's bits over a coefficient's).
+        #[arg(long, value_parser = parse_basis_sizes, value_name = "RULE")]
+        basis_sizes: Option<BasisSize>,
         /// Longest segment in frames.
         #[arg(long)]
         segment_frames: Option<usize>,
@@ -331,6 +341,30 @@ fn progress(len: u64, what: &str) -> ProgressBar {
     pb
 }
 
+/// `--feature-bits` / `--basis-bits`: whole bits and quarters (12.75 → (12, 3)).
+fn parse_bits(s: &str) -> std::result::Result<(u8, i8), String> {
+    let x: f64 = s.trim().parse().map_err(|_| format!("`{s}` is not a number of bits"))?;
+    let quarters = x * 4.0;
+    if !(4.0..=96.0).contains(&quarters) || quarters.fract() != 0.0 {
+        return Err(format!("`{s}`: bits must be a multiple of 0.25 in 1..=24"));
+    }
+    let q = quarters as i64;
+    Ok(((q / 4) as u8, (q % 4) as i8))
+}
+
+/// `--basis-sizes`: `equation3`, `equal-slope` or `equal-slope:RHO`.
+fn parse_basis_sizes(s: &str) -> std::result::Result<BasisSize, String> {
+    match s.split_once(':') {
+        None if s == "equation3" => Ok(BasisSize::Equation3),
+        None if s == "equal-slope" => Ok(BasisSize::Lagrangian(1.0)),
+        Some(("equal-slope", rho)) => match rho.parse::<f64>() {
+            Ok(r) if r.is_finite() && r >= 0.0 => Ok(BasisSize::Lagrangian(r)),
+            _ => Err(format!("`{rho}`: RHO must be a number ≥ 0")),
+        },
+        _ => Err(format!("`{s}`: expected equation3, equal-slope or equal-slope:RHO")),
+    }
+}
+
 fn params_of(quality: QualityArg) -> Params {
     Params::preset(match quality {
         QualityArg::Low => Quality::Low,
@@ -470,6 +504,8 @@ fn run(command: Command) -> Result<()> {
             clusters,
             feature_bits,
             basis_bits,
+            rd_basis_steps,
+            basis_sizes,
             segment_frames,
             target_bpfv,
             target_sted,
@@ -495,11 +531,16 @@ fn run(command: Command) -> Result<()> {
             if let Some(x) = clusters {
                 params.clusters = x;
             }
-            if let Some(x) = feature_bits {
-                params.feature_bits = x;
+            // Whole and quarter bits together: `--feature-bits 12` over a report's 12.5 is 12.
+            if let Some((b, q)) = feature_bits {
+                (params.feature_bits, params.feature_quarters) = (b, q);
             }
-            if let Some(x) = basis_bits {
-                params.basis_bits = x;
+            if let Some((b, q)) = basis_bits {
+                (params.basis_bits, params.basis_quarters) = (b, q);
+            }
+            params.rd_basis_steps |= rd_basis_steps;
+            if let Some(x) = basis_sizes {
+                params.basis_size = x;
             }
             if let Some(x) = segment_frames {
                 params.segment_frames = x;

@@ -212,4 +212,36 @@ fn params_from_a_report_repeat_rate_controls_choice() {
     assert!(err.contains("$.files[0].items[1].params differs from $.files[0].items[0].params"), "{err}");
 
     fails(dir.path(), &["encode", s, "-o", "x.glb", "--params", "report.json", "--target-sted", "0.01"], 2);
+
+    // Every setting has a flag: quarter bits, the rate–distortion steps and the equal-slope
+    // sizes spelt as flags give the file that the same settings in JSON give.
+    let mut rich = params.clone();
+    rich["feature_quarters"] = Value::from(2);
+    rich["basis_quarters"] = Value::from(1);
+    rich["rd_basis_steps"] = Value::from(true);
+    rich["basis_size"] = serde_json::json!({"Lagrangian": 0.75});
+    std::fs::write(dir.path().join("rich.json"), rich.to_string()).unwrap();
+    ok(dir.path(), &["encode", s, "-o", "rich.glb", "--params", "rich.json"]);
+    let preset: Value = serde_json::from_str(&ok(dir.path(), &["encode", s, "-o", "x.glb", "--json"])).unwrap();
+    for key in ["max_basis", "edge_adaptive_steps", "signal_deblocking"] {
+        assert_eq!(rich[key], preset["files"][0]["items"][0]["params"][key], "{key}: the flags below start from the preset");
+    }
+    let num = |k: &str| rich[k].as_f64().unwrap();
+    let (error, clusters, segment) = (rich["pca_error"].to_string(), rich["clusters"].to_string(), rich["segment_frames"].to_string());
+    let (fb, bb) = ((num("feature_bits") + 0.5).to_string(), (num("basis_bits") + 0.25).to_string());
+    let mut flags = vec!["encode", s, "-o", "flags.glb", "--error", &error, "--clusters", &clusters, "--segment-frames", &segment];
+    flags.extend(["--feature-bits", &fb, "--basis-bits", &bb, "--rd-basis-steps", "--basis-sizes", "equal-slope:0.75"]);
+    if rich["reorder_vertices"] == Value::from(true) {
+        flags.push("--reorder");
+    }
+    ok(dir.path(), &flags);
+    assert!(bytes("rich.glb") == bytes("flags.glb"), "the flags gave another file than the same settings in JSON");
+    // A whole number of bits over a report's quarters sets the quarters to 0.
+    let whole: Value = serde_json::from_str(&ok(dir.path(), &["encode", s, "-o", "x.glb", "--params", "rich.json", "--feature-bits", "11", "--json"])).unwrap();
+    let p = &whole["files"][0]["items"][0]["params"];
+    assert!(p["feature_bits"] == Value::from(11) && p.get("feature_quarters").is_none(), "{p}");
+    let err = fails(dir.path(), &["encode", s, "-o", "x.glb", "--feature-bits", "12.3"], 2);
+    assert!(err.contains("multiple of 0.25"), "{err}");
+    let err = fails(dir.path(), &["encode", s, "-o", "x.glb", "--basis-sizes", "equal-slope:-1"], 2);
+    assert!(err.contains("RHO"), "{err}");
 }
