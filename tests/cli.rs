@@ -231,7 +231,7 @@ fn params_from_a_report_repeat_rate_controls_choice() {
     let (fb, bb) = ((num("feature_bits") + 0.5).to_string(), (num("basis_bits") + 0.25).to_string());
     let mut flags = vec!["encode", s, "-o", "flags.glb", "--error", &error, "--clusters", &clusters, "--segment-frames", &segment];
     flags.extend(["--feature-bits", &fb, "--basis-bits", &bb, "--rd-basis-steps", "--basis-sizes", "equal-slope:0.75"]);
-    if rich["reorder_vertices"] == Value::from(true) {
+    if rich["reorder_vertices"] == true {
         flags.push("--reorder");
     }
     ok(dir.path(), &flags);
@@ -239,7 +239,7 @@ fn params_from_a_report_repeat_rate_controls_choice() {
     // A whole number of bits over a report's quarters sets the quarters to 0.
     let whole: Value = serde_json::from_str(&ok(dir.path(), &["encode", s, "-o", "x.glb", "--params", "rich.json", "--feature-bits", "11", "--json"])).unwrap();
     let p = &whole["files"][0]["items"][0]["params"];
-    assert!(p["feature_bits"] == Value::from(11) && p.get("feature_quarters").is_none(), "{p}");
+    assert!(p["feature_bits"] == 11 && p.get("feature_quarters").is_none(), "{p}");
     let err = fails(dir.path(), &["encode", s, "-o", "x.glb", "--feature-bits", "12.3"], 2);
     assert!(err.contains("multiple of 0.25"), "{err}");
     let err = fails(dir.path(), &["encode", s, "-o", "x.glb", "--basis-sizes", "equal-slope:-1"], 2);
