@@ -215,7 +215,10 @@ fn stages(c: &mut Criterion) {
                 black_box(d.to_glb().unwrap())
             })
         });
-        g.bench_function("decode_command", |b| b.iter(|| black_box(coddyac::bench::decode_staged(&s.compressed, &s.name).unwrap())));
+        // `coddyac decode`'s work in memory (frames made a window at a time), and the same with
+        // every frame made at once.
+        g.bench_function("decode_command", |b| b.iter(|| black_box(coddyac::bench::decode_windowed(&s.compressed, &s.name).unwrap())));
+        g.bench_function("decode_all_frames", |b| b.iter(|| black_box(coddyac::bench::decode_staged(&s.compressed, &s.name).unwrap())));
         g.finish();
     }
 }

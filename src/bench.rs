@@ -73,10 +73,14 @@ pub struct FileBench {
     pub encode_peak_rss_bytes: Option<u64>,
     pub stream_bytes: u64,
     pub compressed_file_bytes: u64,
-    /// What `coddyac decode` does, in memory: parse, decode, deblock (default mode), fill, GLB. Best of `repeat`.
+    /// What `coddyac decode` does, in memory: parse, decode, deblock (default mode), fill, GLB,
+    /// the frames made a window at a time ([`decode_windowed`]). Best of `repeat`.
     pub decode_seconds: f64,
     pub decode_vertex_frames_per_second: f64,
-    /// Stages of the best decode run.
+    /// The same work with every frame made at once ([`decode_staged`], `pipeline::decode`),
+    /// which times each stage apart (the windowed decode interleaves them). Best of `repeat`.
+    pub decode_staged_seconds: f64,
+    /// Stages of the best staged decode run.
     pub decode_stages: DecodeStages,
     /// Time to write the decoded float32 frames into fresh memory (the floor of any decoder).
     pub write_frames_seconds: f64,
@@ -120,8 +124,18 @@ fn per_second(n: u64, s: f64) -> f64 {
     if s > 0.0 { n as f64 / s } else { 0.0 }
 }
 
-/// Decodes a compressed GLB in memory the way `coddyac decode` does, timing each stage.
-/// Returns the output GLB, the frames of each stream and the stage times.
+/// Decodes a compressed GLB in memory as `coddyac decode` does (`pipeline::decode_document`:
+/// each stream's frames made, deblocked and written a window at a time); returns the GLB.
+pub fn decode_windowed(compressed: &[u8], name: &str) -> Result<Vec<u8>, pipeline::Error> {
+    let doc = Document::from_slice(compressed, None, name)?;
+    let out = pipeline::decode_document(&doc, None, &DeblockParams::default())?;
+    drop(doc);
+    Ok(out.into_glb()?)
+}
+
+/// Decodes a compressed GLB in memory with every frame made at once (`pipeline::decode`: the
+/// file `coddyac decode` writes), timing each stage. Returns the output GLB, the frames of
+/// each stream and the stage times.
 pub fn decode_staged(compressed: &[u8], name: &str) -> Result<(Vec<u8>, Vec<Animation>, DecodeStages), pipeline::Error> {
     let mut st = DecodeStages::default();
     let t = Instant::now();
@@ -206,9 +220,16 @@ pub fn decode_peak_in_child(compressed: &Path) -> Option<u64> {
 pub fn decode_peak(path: &Path) -> Result<serde_json::Value, String> {
     let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let t = Instant::now();
-    let (glb, frames, _) = decode_staged(&bytes, &path.display().to_string()).map_err(|e| e.to_string())?;
+    let name = path.display().to_string();
+    let glb = decode_windowed(&bytes, &name).map_err(|e| e.to_string())?;
     let seconds = t.elapsed().as_secs_f64();
-    let vf: usize = frames.iter().map(|a| a.vertex_count * a.frame_count).sum();
+    let doc = Document::from_slice(&bytes, None, &name).map_err(|e| e.to_string())?;
+    // Vertices from each primitive's POSITION accessor.
+    let vertices = |m: usize, p: usize| {
+        let position = doc.json["meshes"][m]["primitives"][p]["attributes"]["POSITION"].as_u64().unwrap_or(u64::MAX) as usize;
+        doc.list("accessors").get(position).and_then(|a| a["count"].as_u64()).unwrap_or(0) as usize
+    };
+    let vf: usize = extension::streams(&doc).map_err(|e| e.to_string())?.iter().map(|s| s.slots.frame_count * vertices(s.slots.mesh, s.slots.primitive)).sum();
     Ok(serde_json::json!({"file": path, "seconds": seconds, "output_bytes": glb.len(), "vertex_frames": vf, "peak_rss_bytes": peak_rss()}))
 }
 
@@ -294,21 +315,28 @@ fn bench_loaded(loaded: Loaded, file: &str, load_seconds: f64, opts: &BenchOptio
     // Decode from a state that holds only the compressed bytes.
     let mut best: Option<(f64, DecodeStages)> = None;
     let mut decode_peak_rss_bytes = None;
+    let mut decode_seconds = f64::INFINITY;
+    for _ in 0..opts.repeat.max(1) {
+        reset_peak_rss();
+        let t = Instant::now();
+        let glb = decode_windowed(&compressed, file)?;
+        decode_seconds = decode_seconds.min(t.elapsed().as_secs_f64());
+        decode_peak_rss_bytes = decode_peak_rss_bytes.max(peak_rss());
+        drop(glb);
+    }
     let mut frames = Vec::new();
     for _ in 0..opts.repeat.max(1) {
         drop(std::mem::take(&mut frames));
-        reset_peak_rss();
         let t = Instant::now();
         let (glb, anims, stages) = decode_staged(&compressed, file)?;
         let s = t.elapsed().as_secs_f64();
-        decode_peak_rss_bytes = decode_peak_rss_bytes.max(peak_rss());
         drop(glb);
         frames = anims;
         if best.as_ref().map_or(true, |b| s < b.0) {
             best = Some((s, stages));
         }
     }
-    let (decode_seconds, decode_stages) = best.unwrap_or_default();
+    let (decode_staged_seconds, decode_stages) = best.unwrap_or_default();
     // A fresh process gives the clean figure (this one's allocator keeps freed memory).
     let mut decode_peak_fresh_process = false;
     let scratch = std::env::temp_dir().join(format!("coddyac-bench-{}.cdy.glb", std::process::id()));
@@ -337,6 +365,7 @@ fn bench_loaded(loaded: Loaded, file: &str, load_seconds: f64, opts: &BenchOptio
         compressed_file_bytes: compressed.len() as u64,
         decode_seconds,
         decode_vertex_frames_per_second: per_second(vertex_frames, decode_seconds),
+        decode_staged_seconds,
         decode_stages,
         write_frames_seconds: write_frames,
         decode_over_write_frames: if write_frames > 0.0 { decode_seconds / write_frames } else { 0.0 },
@@ -629,7 +658,7 @@ fn mib(b: Option<u64>) -> String {
 pub fn describe(b: &FileBench) -> String {
     let st = &b.decode_stages;
     format!(
-        "{}: {} vertex-frames ({} vertices), {} thread(s)\n  encode {:.3} s codec ({:.2} M vertex-frames/s), {} whole command, peak RSS {} ({:.2}× the float32 frames)\n  decode {:.3} s ({:.2} M vertex-frames/s; {:.1}× writing the float32 frames into fresh memory, {:.4} s; {:.1}× into memory written before, {:.4} s), peak RSS {} ({:.2}× the float32 frames)\n  decode stages: parse {:.4}, connectivity {:.4}, labels {:.4}, entropy {:.4}, reconstruction {:.4}, layout {:.4}, deblock {:.4}, write {:.4} s\n  stream {} bytes, compressed file {} bytes",
+        "{}: {} vertex-frames ({} vertices), {} thread(s)\n  encode {:.3} s codec ({:.2} M vertex-frames/s), {} whole command, peak RSS {} ({:.2}× the float32 frames)\n  decode {:.3} s ({:.2} M vertex-frames/s; {:.1}× writing the float32 frames into fresh memory, {:.4} s; {:.1}× into memory written before, {:.4} s), peak RSS {} ({:.2}× the float32 frames)\n  decode with all frames at once {:.3} s, stages: parse {:.4}, connectivity {:.4}, labels {:.4}, entropy {:.4}, reconstruction {:.4}, layout {:.4}, deblock {:.4}, write {:.4} s\n  stream {} bytes, compressed file {} bytes",
         b.file,
         b.vertex_frames,
         b.vertices,
@@ -647,6 +676,7 @@ pub fn describe(b: &FileBench) -> String {
         b.write_frames_touched_seconds,
         mib(b.decode_peak_rss_bytes),
         b.decode_peak_over_float32.unwrap_or(f64::NAN),
+        b.decode_staged_seconds,
         st.parse,
         st.codec.connectivity,
         st.codec.labels,

@@ -635,10 +635,10 @@ fn run(command: Command) -> Result<()> {
             let t = Instant::now();
             let mode = if no_deblock { Some(DeblockMode::Off) } else { deblock.mode() };
             let doc = Document::load(&input).map_err(|e| e.to_string())?;
-            let (out, streams) = pipeline::decode(&doc, mode, &DeblockParams::default()).map_err(|e| e.to_string())?;
-            // The frames are in `out` now: free them and the input before writing.
-            let stream_count = streams.len();
-            drop((streams, doc));
+            // The frames go straight into the document's morph targets, a window at a time.
+            let out = pipeline::decode_document(&doc, mode, &DeblockParams::default()).map_err(|e| e.to_string())?;
+            let stream_count = gltf::extension::streams(&doc).map_or(0, |s| s.len());
+            drop(doc);
             save(&out, &output, &[&input])?;
             let how = mode.map_or("auto (signalled where flagged, else paper)".to_string(), |m| format!("{m:?}").to_lowercase());
             println!("{} -> {}: {} stream(s) decoded, deblocking {how}, {:.2}s", input.display(), output.display(), stream_count, t.elapsed().as_secs_f64());
@@ -649,7 +649,7 @@ fn run(command: Command) -> Result<()> {
             let l = pipeline::load(&input, &read.options()).map_err(|e| e.to_string())?;
             let (compressed, reports) = pipeline::encode(&l, &params, &input.display().to_string()).map_err(|e| e.to_string())?;
             let compressed_bytes = compressed.to_glb().map_err(|e| e.to_string())?.len() as u64;
-            let (decoded, _) = pipeline::decode(&compressed, None, &DeblockParams::default()).map_err(|e| e.to_string())?;
+            let decoded = pipeline::decode_document(&compressed, None, &DeblockParams::default()).map_err(|e| e.to_string())?;
             save(&decoded, &output, &[&input])?;
             let value = json!({"input": input, "output": output, "compressed_bytes": compressed_bytes, "params": params, "items": reports});
             if let Some(p) = report {

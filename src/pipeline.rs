@@ -617,6 +617,73 @@ pub fn decode(doc: &Document, mode: Option<DeblockMode>, params: &DeblockParams)
     Ok((out, decoded))
 }
 
+/// [`decode`] without the decoded animations: each stream's frames are made, deblocked and
+/// written into the document's morph-target deltas a window of frames at a time, so they are
+/// never all held beside the document (the CLI's decode; the same document as [`decode`]'s).
+pub fn decode_document(doc: &Document, mode: Option<DeblockMode>, params: &DeblockParams) -> Result<Document, Error> {
+    let file = doc.name.clone();
+    let streams = extension::streams(doc)?;
+    if streams.is_empty() {
+        return Err(Error::Input(format!("{file}: no {} streams in this file", extension::EXTENSION)));
+    }
+    let mut windowed = Vec::with_capacity(streams.len());
+    for s in &streams {
+        let at = format!("{file}: meshes[{}].primitives[{}]", s.slots.mesh, s.slots.primitive);
+        let parts = codec::decode_parts(&s.bytes).map_err(|source| Error::Codec { file: at.clone(), source })?;
+        let d = &parts.decoded;
+        let mode = mode.unwrap_or_else(|| codec::signal::default_mode(d));
+        let deblocker = codec::signal::FrameDeblocker::new(d, &parts, mode, params).map_err(|source| Error::Deblock { file: at.clone(), source })?;
+        windowed.push(Windowed { parts, deblocker });
+    }
+    let sources: Vec<(&extension::StreamRef, &dyn extension::FrameWindows)> =
+        streams.iter().zip(&windowed).map(|(s, w)| (s, w as &dyn extension::FrameWindows)).collect();
+    let mut out = doc.clone();
+    extension::fill_windows(&mut out, &sources)?;
+    Ok(out)
+}
+
+/// A stream decoded but for its frames, which are made and deblocked a window at a time as
+/// [`extension::fill_windows`] asks for them.
+struct Windowed {
+    parts: codec::Parts,
+    deblocker: codec::signal::FrameDeblocker,
+}
+
+impl extension::FrameWindows for Windowed {
+    fn vertex_count(&self) -> usize {
+        self.parts.decoded.animation.vertex_count
+    }
+    fn frame_count(&self) -> usize {
+        self.parts.decoded.animation.frame_count
+    }
+    fn triangles(&self) -> &[[u32; 3]] {
+        &self.parts.decoded.animation.triangles
+    }
+    fn first_frame(&self) -> Result<Vec<f32>, String> {
+        use codec::signal::DecodedFrames;
+        let n = 3 * self.vertex_count();
+        let mut first = Vec::new();
+        // The first window alone: `Err(None)` stops after it.
+        let stopped = DecodedFrames::for_each_window(&self.parts, |range, window| {
+            self.deblocker.apply_window(range.start, window).map_err(|e| Some(format!("deblocking: {e}")))?;
+            first = window[..n.min(window.len())].to_vec();
+            Err::<(), Option<String>>(None)
+        });
+        match stopped {
+            Err(Some(e)) => Err(e),
+            _ => Ok(first),
+        }
+    }
+    fn for_each_window(&self, visit: &mut dyn FnMut(std::ops::Range<usize>, &[f32])) -> Result<(), String> {
+        use codec::signal::DecodedFrames;
+        DecodedFrames::for_each_window(&self.parts, |range, window| {
+            self.deblocker.apply_window(range.start, window).map_err(|e| format!("deblocking: {e}"))?;
+            visit(range, window);
+            Ok(())
+        })
+    }
+}
+
 /// Encoder settings from JSON text: either a [`Params`] object, or a report of `encode --json`
 /// or `--report` whose items all have the same `params` (e.g. the settings rate control chose,
 /// to encode other files with them without a search). `file` names the text in errors.

@@ -30,7 +30,7 @@ fn check_file(b: &Value, vertices: f64, frames: f64) {
     if !b["encode_command_seconds"].is_null() {
         assert!(f(b, "encode_command_seconds") > 0.0);
     }
-    for k in ["encode_seconds", "decode_seconds", "write_frames_seconds", "stream_bytes", "compressed_file_bytes"] {
+    for k in ["encode_seconds", "decode_seconds", "decode_staged_seconds", "write_frames_seconds", "stream_bytes", "compressed_file_bytes"] {
         assert!(f(b, k) > 0.0, "{k} = {}", b[k]);
     }
     let vf = vertices * frames;
@@ -43,7 +43,7 @@ fn check_file(b: &Value, vertices: f64, frames: f64) {
     let st = &b["decode_stages"];
     let codec: f64 = ["connectivity", "labels", "entropy", "reconstruction", "layout"].iter().map(|k| f(&st["codec"], k)).sum();
     let total = f(st, "parse") + codec + f(st, "deblock") + f(st, "write");
-    assert!(total > 0.0 && total <= f(b, "decode_seconds") * 1.0001, "stages {total} s, run {} s", b["decode_seconds"]);
+    assert!(total > 0.0 && total <= f(b, "decode_staged_seconds") * 1.0001, "stages {total} s, run {} s", b["decode_staged_seconds"]);
     assert!(f(&st["codec"], "reconstruction") > 0.0 && f(&st["codec"], "entropy") > 0.0);
     // Linux: peaks are read from /proc; the decoded frames alone need their float32 bytes.
     if std::path::Path::new("/proc/self/status").exists() {
@@ -154,6 +154,7 @@ fn staged_decode_equals_the_pipeline_decode() {
     let doc = Document::from_slice(&compressed, None, "tube").unwrap();
     let (out, streams) = pipeline::decode(&doc, None, &DeblockParams::default()).unwrap();
     assert_eq!(glb, out.to_glb().unwrap());
+    assert_eq!(bench::decode_windowed(&compressed, "tube").unwrap(), glb, "the windowed decode (coddyac decode's) gives another file");
     assert_eq!(frames.len(), 1);
     assert_eq!(frames[0].positions, streams[0].1.positions);
     assert!(stages.codec.total() > 0.0);

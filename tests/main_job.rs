@@ -127,6 +127,9 @@ fn run_quality(rel: &str, loaded: &Loaded, q: Quality, dir: &Path) -> Run {
         let what = format!("{what} deblock {mode:?}");
         let (decoded, streams) = pipeline::decode(&cdoc, Some(mode), &DeblockParams::default()).unwrap_or_else(|e| panic!("{what}: decode: {e}"));
         assert_eq!(streams.len(), loaded.items.len(), "{what}: one stream per item");
+        // The CLI's decode (frames made a window at a time, never all held) writes the same file.
+        let windowed = pipeline::decode_document(&cdoc, Some(mode), &DeblockParams::default()).unwrap_or_else(|e| panic!("{what}: windowed decode: {e}"));
+        assert!(windowed.to_glb().unwrap() == decoded.to_glb().unwrap(), "{what}: the windowed decode gives another file");
         let dpath = dir.join(format!("decoded-{q:?}-{mode:?}.glb"));
         decoded.save(&dpath).unwrap();
         let back = read_all(&dpath);
@@ -403,6 +406,11 @@ fn synthetic_document_keeps_everything() {
 
     for (stage, doc) in [("compressed", compressed.clone()), ("decoded", {
         let (d, _) = pipeline::decode(&compressed, Some(DeblockMode::Paper), &DeblockParams::default()).unwrap();
+        for mode in [None, Some(DeblockMode::Off), Some(DeblockMode::Paper), Some(DeblockMode::Smoothed)] {
+            let (whole, _) = pipeline::decode(&compressed, mode, &DeblockParams::default()).unwrap();
+            let windowed = pipeline::decode_document(&compressed, mode, &DeblockParams::default()).unwrap();
+            assert!(windowed.to_glb().unwrap() == whole.to_glb().unwrap(), "{mode:?}: the windowed decode gives another file");
+        }
         let p = dir.path().join("decoded.glb");
         d.save(&p).unwrap();
         let r = support::validator(&p);
@@ -489,11 +497,18 @@ fn stream_view(doc: &Document, prim: usize) -> usize {
 
 fn decode_err(doc: &Document) -> String {
     // Whatever is wrong, decoding returns (no panic), with an error.
-    match std::panic::catch_unwind(|| pipeline::decode(doc, Some(DeblockMode::Paper), &DeblockParams::default())) {
+    let e = match std::panic::catch_unwind(|| pipeline::decode(doc, Some(DeblockMode::Paper), &DeblockParams::default())) {
         Ok(Ok(_)) => panic!("decoding a broken document succeeded"),
         Ok(Err(e)) => e.to_string(),
         Err(_) => panic!("decoding a broken document panicked"),
+    };
+    // The CLI's decode, a window of frames at a time, refuses it with the same words.
+    match std::panic::catch_unwind(|| pipeline::decode_document(doc, Some(DeblockMode::Paper), &DeblockParams::default())) {
+        Ok(Ok(_)) => panic!("decoding a broken document a window at a time succeeded"),
+        Ok(Err(w)) => assert_eq!(w.to_string(), e, "the windowed decode's error differs"),
+        Err(_) => panic!("decoding a broken document a window at a time panicked"),
     }
+    e
 }
 
 #[test]

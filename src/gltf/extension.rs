@@ -443,11 +443,12 @@ fn put_deltas(out: &mut [u8], frame: &[f32], base: &[f32]) -> Bounds {
 }
 
 /// What a view [`fill`] defers holds.
-enum Data<'a> {
+enum Data {
     /// `bases[i]` (the primitive's POSITION), with bounds.
     Base(usize),
-    /// A frame's morph-target deltas against `bases[i]`, with bounds.
-    Deltas(&'a [f32], usize),
+    /// The morph-target deltas of frame `frame` of source `stream` against `bases[base]`, with
+    /// bounds: written as the source's windows come ([`flush`]).
+    Deltas { stream: usize, frame: usize, base: usize },
     /// Weights, no bounds.
     Floats(Vec<f32>),
     Bytes(Vec<u8>),
@@ -455,21 +456,21 @@ enum Data<'a> {
 
 /// A view whose JSON [`fill`] has written and whose bytes it writes at `offset` in buffer 0 on
 /// [`flush`]; `accessor` gets the bounds.
-struct Deferred<'a> {
+struct Deferred {
     offset: usize,
     len: usize,
     accessor: Option<usize>,
-    data: Data<'a>,
+    data: Data,
 }
 
-impl Deferred<'_> {
+impl Deferred {
     fn write(&self, out: &mut [u8], bases: &[Vec<f32>]) -> Option<Bounds> {
         match &self.data {
             Data::Base(i) => {
                 put_floats(out, &bases[*i]);
                 Some(bounds(&bases[*i]))
             }
-            Data::Deltas(frame, i) => Some(put_deltas(out, frame, &bases[*i])),
+            Data::Deltas { .. } => unreachable!("deltas are written window by window"),
             Data::Floats(v) => {
                 put_floats(out, v);
                 None
@@ -486,12 +487,13 @@ impl Deferred<'_> {
 /// (the allocator's zero pages, no memset, first touched by the writers in parallel) with the
 /// old bytes at its start, each view written in place, a frame per task. The results are put
 /// into the accessors in view order, so the file is the same for any thread count.
-fn flush(doc: &mut Document, pending: &mut Vec<Deferred>, bases: &[Vec<f32>], end: usize) {
+fn flush(doc: &mut Document, pending: &mut Vec<Deferred>, bases: &[Vec<f32>], end: usize, sources: &[Source]) -> Result<(), GltfError> {
     use rayon::prelude::*;
     if pending.is_empty() {
-        return;
+        return Ok(());
     }
-    let Some(buf) = doc.buffers.first_mut() else { return };
+    let name = doc.name.clone();
+    let Some(buf) = doc.buffers.first_mut() else { return Ok(()) };
     if end > buf.len() {
         let mut grown = vec![0u8; end];
         grown[..buf.len()].copy_from_slice(buf);
@@ -507,7 +509,49 @@ fn flush(doc: &mut Document, pending: &mut Vec<Deferred>, bases: &[Vec<f32>], en
         rest = tail;
         at = d.offset + d.len;
     }
-    let found: Vec<Option<Bounds>> = slices.into_par_iter().zip(pending.par_iter()).map(|(out, d)| d.write(out, bases)).collect();
+    // The views from memory, in parallel; the deltas apart, per source.
+    let mut found: Vec<Option<Bounds>> = vec![None; pending.len()];
+    let mut direct = Vec::new();
+    // Per source: (frame, view, base, its bytes).
+    type Job<'b> = (usize, usize, usize, &'b mut [u8]);
+    let mut by_stream: BTreeMap<usize, Vec<Job>> = BTreeMap::new();
+    for (i, (out, d)) in slices.into_iter().zip(pending.iter()).enumerate() {
+        match d.data {
+            Data::Deltas { stream, frame, base } => by_stream.entry(stream).or_default().push((frame, i, base, out)),
+            _ => direct.push((i, out)),
+        }
+    }
+    let written: Vec<(usize, Option<Bounds>)> = direct.into_par_iter().map(|(i, out)| (i, pending[i].write(out, bases))).collect();
+    for (i, b) in written {
+        found[i] = b;
+    }
+    // Each source's frames a window at a time, in order, each window's frames in parallel:
+    // a decoder that makes its frames as they are asked for never holds them all.
+    for (stream, mut items) in by_stream {
+        let source = &sources[stream];
+        items.sort_by_key(|x| x.0);
+        let n = 3 * source.frames.vertex_count();
+        let mut next = 0;
+        let mut visit = |range: std::ops::Range<usize>, window: &[f32]| {
+            let take = items[next..].iter().take_while(|x| x.0 < range.end).count();
+            let batch = &mut items[next..next + take];
+            next += take;
+            let b: Vec<(usize, Bounds)> = batch
+                .par_iter_mut()
+                .map(|(k, i, base, out)| {
+                    let j = *k - range.start;
+                    (*i, put_deltas(out, &window[j * n..(j + 1) * n], &bases[*base]))
+                })
+                .collect();
+            for (i, b) in b {
+                found[i] = Some(b);
+            }
+        };
+        source.frames.for_each_window(&mut visit).map_err(|e| GltfError::new(&name, &source.path, e))?;
+        if next < items.len() {
+            return Err(GltfError::new(&name, &source.path, format!("the stream's frames end before frame {}", items[next].0)));
+        }
+    }
     for (d, b) in pending.iter().zip(found) {
         if let (Some(acc), Some((lo, hi))) = (d.accessor, b) {
             let a = accessor_mut(doc, acc);
@@ -516,6 +560,47 @@ fn flush(doc: &mut Document, pending: &mut Vec<Deferred>, bases: &[Vec<f32>], en
         }
     }
     pending.clear();
+    Ok(())
+}
+
+/// A stream's decoded frames as [`fill_windows`] takes them: handed over a window of frames at
+/// a time, in order, so that a decoder need not make every frame before the document holds
+/// their deltas (`pipeline::decode_document` makes them from the stream's parts as they are
+/// asked for).
+pub trait FrameWindows: Sync {
+    fn vertex_count(&self) -> usize;
+    fn frame_count(&self) -> usize;
+    fn triangles(&self) -> &[[u32; 3]];
+    /// Frame 0, as the windows give it.
+    fn first_frame(&self) -> Result<Vec<f32>, String>;
+    /// Hands `visit` every frame in order, a window (`range`, V × 3 floats per frame) at a time.
+    fn for_each_window(&self, visit: &mut dyn FnMut(std::ops::Range<usize>, &[f32])) -> Result<(), String>;
+}
+
+/// All frames in memory: one window, no copy.
+impl FrameWindows for Animation {
+    fn vertex_count(&self) -> usize {
+        self.vertex_count
+    }
+    fn frame_count(&self) -> usize {
+        self.frame_count
+    }
+    fn triangles(&self) -> &[[u32; 3]] {
+        &self.triangles
+    }
+    fn first_frame(&self) -> Result<Vec<f32>, String> {
+        Ok(if self.frame_count == 0 { Vec::new() } else { self.frame(0).to_vec() })
+    }
+    fn for_each_window(&self, visit: &mut dyn FnMut(std::ops::Range<usize>, &[f32])) -> Result<(), String> {
+        visit(0..self.frame_count, &self.positions);
+        Ok(())
+    }
+}
+
+/// One source of [`fill_windows`], with the primitive's path for its errors.
+struct Source<'a> {
+    frames: &'a dyn FrameWindows,
+    path: String,
 }
 
 /// Points a FLOAT accessor at a new bufferView of `len` bytes written later (see [`flush`]),
@@ -542,10 +627,19 @@ fn fill_deferred(doc: &mut Document, end: &mut usize, accessor: usize, len: usiz
 /// Fills the accessors of each stream with its decoded frames (and triangles), removes
 /// the extension and the stream bytes: the result is standard glTF.
 pub fn fill(doc: &mut Document, decoded: &[(StreamRef, Animation)]) -> Result<(), GltfError> {
-    let mut by_primitive: BTreeMap<(usize, usize), Vec<&(StreamRef, Animation)>> = BTreeMap::new();
-    for d in decoded {
-        by_primitive.entry((d.0.slots.mesh, d.0.slots.primitive)).or_default().push(d);
+    let windows: Vec<(&StreamRef, &dyn FrameWindows)> = decoded.iter().map(|(s, a)| (s, a as &dyn FrameWindows)).collect();
+    fill_windows(doc, &windows)
+}
+
+/// [`fill`] with each stream's frames from a [`FrameWindows`] (the same document).
+pub fn fill_windows(doc: &mut Document, decoded: &[(&StreamRef, &dyn FrameWindows)]) -> Result<(), GltfError> {
+    type Entry<'b> = (usize, &'b StreamRef, &'b dyn FrameWindows);
+    let mut by_primitive: BTreeMap<(usize, usize), Vec<Entry>> = BTreeMap::new();
+    for (i, &(s, a)) in decoded.iter().enumerate() {
+        by_primitive.entry((s.slots.mesh, s.slots.primitive)).or_default().push((i, s, a));
     }
+    let sources: Vec<Source> =
+        decoded.iter().map(|&(s, a)| Source { frames: a, path: format!("meshes[{}].primitives[{}]", s.slots.mesh, s.slots.primitive) }).collect();
     // The new views go to the end of buffer 0, their JSON first and their bytes at once on
     // `flush` (one allocation of the final size, each view written in place, in parallel):
     // `end` is buffer 0's length with the views deferred so far.
@@ -559,38 +653,40 @@ pub fn fill(doc: &mut Document, decoded: &[(StreamRef, Animation)]) -> Result<()
         let targets: Vec<usize> =
             arr(&prim, "targets").iter().map(|t| index(t, "/POSITION")).collect::<Option<_>>().ok_or_else(|| doc.err(&path, "a target has no POSITION"))?;
         let count = doc.list("accessors").get(position).and_then(|a| a.get("count")).and_then(Value::as_u64).unwrap_or(0) as usize;
-        for (s, a) in &list {
-            if a.vertex_count != count || a.frame_count != s.slots.frame_count {
+        for (_, s, a) in &list {
+            if a.vertex_count() != count || a.frame_count() != s.slots.frame_count {
                 return Err(doc.err(
                     &path,
                     format!(
                         "stream decodes to {} vertices × {} frames, the accessors hold {count} vertices × {} frames",
-                        a.vertex_count, a.frame_count, s.slots.frame_count
+                        a.vertex_count(),
+                        a.frame_count(),
+                        s.slots.frame_count
                     ),
                 ));
             }
         }
-        if list.iter().filter(|d| d.0.slots.fills_position).count() > 1 {
+        if list.iter().filter(|d| d.1.slots.fills_position).count() > 1 {
             return Err(doc.err(&path, "more than one stream has fillsPosition"));
         }
-        let base = list.iter().find(|d| d.0.slots.fills_position);
+        let base = list.iter().find(|d| d.1.slots.fills_position);
         let base_positions = match base {
             Some(d) => {
-                let b = d.1.frame(0).to_vec();
+                let b = d.2.first_frame().map_err(|e| doc.err(&path, e))?;
                 let offset = fill_deferred(doc, &mut end, position, 4 * b.len(), Some(ARRAY_BUFFER), true, &format!("{path}.attributes.POSITION"))?;
                 pending.push(Deferred { offset, len: 4 * b.len(), accessor: Some(position), data: Data::Base(bases.len()) });
                 b
             }
             None => {
                 // The accessor may be one filled above (shared by two primitives): its bytes first.
-                flush(doc, &mut pending, &bases, end);
+                flush(doc, &mut pending, &bases, end, &sources)?;
                 read_accessor_f32(doc, position)?.values
             }
         };
         let base_index = bases.len();
         bases.push(base_positions);
         let n_base = bases[base_index].len();
-        for (s, a) in &list {
+        for &(stream, s, a) in &list {
             let sl = &s.slots;
             let mut weights = vec![0f32; sl.frame_count * targets.len()];
             let mut jobs = Vec::with_capacity(sl.frame_count);
@@ -600,11 +696,11 @@ pub fn fill(doc: &mut Document, decoded: &[(StreamRef, Animation)]) -> Result<()
                 jobs.push((k, t, acc));
             }
             // Each frame's deltas and bounds are computed as its bytes are written (`flush`).
+            let frame_len = 3 * a.vertex_count();
             for &(k, t, acc) in &jobs {
-                let frame = a.frame(k);
-                let len = 4 * frame.len().min(n_base);
+                let len = 4 * frame_len.min(n_base);
                 let offset = fill_deferred(doc, &mut end, acc, len, Some(ARRAY_BUFFER), true, &format!("{path}.targets[{t}]"))?;
-                pending.push(Deferred { offset, len, accessor: Some(acc), data: Data::Deltas(frame, base_index) });
+                pending.push(Deferred { offset, len, accessor: Some(acc), data: Data::Deltas { stream, frame: k, base: base_index } });
                 weights[k * targets.len() + t] = 1.0;
             }
             let output = doc.json["animations"][sl.animation]["samplers"][sl.sampler]["output"].as_u64().unwrap_or(u64::MAX) as usize;
@@ -630,17 +726,17 @@ pub fn fill(doc: &mut Document, decoded: &[(StreamRef, Animation)]) -> Result<()
             ),
         };
         if let Some(ind) = ext_indices.or_else(|| index(&prim, "/indices")) {
-            let a = &list[0].1;
+            let a = list[0].2;
             let acc = doc
                 .list("accessors")
                 .get(ind)
                 .cloned()
                 .ok_or_else(|| doc.err(format!("{path}.indices"), format!("accessor {ind} out of range")))?;
             let n = acc.get("count").and_then(Value::as_u64).unwrap_or(0) as usize;
-            if n != 3 * a.triangles.len() {
-                return Err(doc.err(format!("accessors[{ind}]"), format!("indices count {n}, the stream decodes {} triangles", a.triangles.len())));
+            if n != 3 * a.triangles().len() {
+                return Err(doc.err(format!("accessors[{ind}]"), format!("indices count {n}, the stream decodes {} triangles", a.triangles().len())));
             }
-            let flat = a.triangles.iter().flatten();
+            let flat = a.triangles().iter().flatten();
             let bytes: Vec<u8> = match acc.get("componentType").and_then(Value::as_u64) {
                 Some(5121) if count <= 256 => flat.map(|&i| i as u8).collect(),
                 Some(5123) if count <= 65536 => flat.flat_map(|&i| (i as u16).to_le_bytes()).collect(),
@@ -673,6 +769,6 @@ pub fn fill(doc: &mut Document, decoded: &[(StreamRef, Animation)]) -> Result<()
             }
         }
     }
-    flush(doc, &mut pending, &bases, end);
+    flush(doc, &mut pending, &bases, end, &sources)?;
     doc.compact()
 }
