@@ -128,7 +128,7 @@ fn per_second(n: u64, s: f64) -> f64 {
 /// each stream's frames made, deblocked and written a window at a time); returns the GLB.
 pub fn decode_windowed(compressed: &[u8], name: &str) -> Result<Vec<u8>, pipeline::Error> {
     let doc = Document::from_slice(compressed, None, name)?;
-    let out = pipeline::decode_document(&doc, None, &DeblockParams::default())?;
+    let (out, _) = pipeline::decode_document(&doc, None, &DeblockParams::default())?;
     drop(doc);
     Ok(out.into_glb()?)
 }

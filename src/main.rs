@@ -12,6 +12,21 @@ use coddyac::{gltf, samples};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde_json::json;
+
+/// `println!` that ends the process quietly once stdout is closed (`coddyac … --json | head`):
+/// the job is done by then, and the standard macro would panic on the closed pipe.
+macro_rules! println {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        if let Err(e) = writeln!(std::io::stdout(), $($arg)*) {
+            if e.kind() == std::io::ErrorKind::BrokenPipe {
+                std::process::exit(0);
+            }
+            eprintln!("error: writing to stdout: {e}");
+            std::process::exit(1);
+        }
+    }};
+}
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -180,7 +195,9 @@ enum Command {
     },
     /// Decode a compressed file to standard per-frame glTF, deblocked by default.
     Decode {
+        /// A file written by `coddyac encode` (.glb or .gltf).
         input: PathBuf,
+        /// The standard glTF to write (.glb or .gltf), atomically; never the input.
         #[arg(short, long)]
         output: PathBuf,
         /// Border post-process (default: signalled where the stream has flags, the paper's otherwise).
@@ -189,6 +206,9 @@ enum Command {
         /// Short for --deblock off.
         #[arg(long)]
         no_deblock: bool,
+        /// Print what was decoded as JSON on stdout instead of the summary line.
+        #[arg(long)]
+        json: bool,
     },
     /// Encode, decode and measure in one go; writes the decoded (deblocked) glTF.
     Roundtrip {
@@ -631,17 +651,34 @@ fn run(command: Command) -> Result<()> {
             }
             Ok(())
         }
-        Command::Decode { input, output, deblock, no_deblock } => {
+        Command::Decode { input, output, deblock, no_deblock, json } => {
             let t = Instant::now();
             let mode = if no_deblock { Some(DeblockMode::Off) } else { deblock.mode() };
             let doc = Document::load(&input).map_err(|e| e.to_string())?;
             // The frames go straight into the document's morph targets, a window at a time.
-            let out = pipeline::decode_document(&doc, mode, &DeblockParams::default()).map_err(|e| e.to_string())?;
-            let stream_count = gltf::extension::streams(&doc).map_or(0, |s| s.len());
+            let (out, streams) = pipeline::decode_document(&doc, mode, &DeblockParams::default()).map_err(|e| e.to_string())?;
             drop(doc);
             save(&out, &output, &[&input])?;
+            let seconds = t.elapsed().as_secs_f64();
+            let output_bytes = std::fs::metadata(&output).map(|m| m.len()).unwrap_or(0);
+            if json {
+                let value = json!({"input": input, "output": output, "output_bytes": output_bytes, "seconds": seconds, "streams": streams});
+                println!("{}", serde_json::to_string_pretty(&value).unwrap_or_default());
+                return Ok(());
+            }
             let how = mode.map_or("auto (signalled where flagged, else paper)".to_string(), |m| format!("{m:?}").to_lowercase());
-            println!("{} -> {}: {} stream(s) decoded, deblocking {how}, {:.2}s", input.display(), output.display(), stream_count, t.elapsed().as_secs_f64());
+            println!("{} -> {}: {} stream(s) decoded, deblocking {how}, {output_bytes} B, {seconds:.2}s", input.display(), output.display(), streams.len());
+            for s in &streams {
+                println!(
+                    "  mesh {} primitive {}: {} vertices × {} frames from {} B, deblocked {}",
+                    s.mesh,
+                    s.primitive,
+                    s.vertices,
+                    s.frames,
+                    s.stream_bytes,
+                    format!("{:?}", s.deblock).to_lowercase()
+                );
+            }
             Ok(())
         }
         Command::Roundtrip { input, output, quality, read, report, json } => {
@@ -649,7 +686,7 @@ fn run(command: Command) -> Result<()> {
             let l = pipeline::load(&input, &read.options()).map_err(|e| e.to_string())?;
             let (compressed, reports) = pipeline::encode(&l, &params, &input.display().to_string()).map_err(|e| e.to_string())?;
             let compressed_bytes = compressed.to_glb().map_err(|e| e.to_string())?.len() as u64;
-            let decoded = pipeline::decode_document(&compressed, None, &DeblockParams::default()).map_err(|e| e.to_string())?;
+            let (decoded, _) = pipeline::decode_document(&compressed, None, &DeblockParams::default()).map_err(|e| e.to_string())?;
             save(&decoded, &output, &[&input])?;
             let value = json!({"input": input, "output": output, "compressed_bytes": compressed_bytes, "params": params, "items": reports});
             if let Some(p) = report {

@@ -620,26 +620,40 @@ pub fn decode(doc: &Document, mode: Option<DeblockMode>, params: &DeblockParams)
 /// [`decode`] without the decoded animations: each stream's frames are made, deblocked and
 /// written into the document's morph-target deltas a window of frames at a time, so they are
 /// never all held beside the document (the CLI's decode; the same document as [`decode`]'s).
-pub fn decode_document(doc: &Document, mode: Option<DeblockMode>, params: &DeblockParams) -> Result<Document, Error> {
+pub fn decode_document(doc: &Document, mode: Option<DeblockMode>, params: &DeblockParams) -> Result<(Document, Vec<DecodedStream>), Error> {
     let file = doc.name.clone();
     let streams = extension::streams(doc)?;
     if streams.is_empty() {
         return Err(Error::Input(format!("{file}: no {} streams in this file", extension::EXTENSION)));
     }
     let mut windowed = Vec::with_capacity(streams.len());
+    let mut summary = Vec::with_capacity(streams.len());
     for s in &streams {
         let at = format!("{file}: meshes[{}].primitives[{}]", s.slots.mesh, s.slots.primitive);
         let parts = codec::decode_parts(&s.bytes).map_err(|source| Error::Codec { file: at.clone(), source })?;
         let d = &parts.decoded;
         let mode = mode.unwrap_or_else(|| codec::signal::default_mode(d));
         let deblocker = codec::signal::FrameDeblocker::new(d, &parts, mode, params).map_err(|source| Error::Deblock { file: at.clone(), source })?;
+        let a = &d.animation;
+        summary.push(DecodedStream { mesh: s.slots.mesh, primitive: s.slots.primitive, vertices: a.vertex_count, frames: a.frame_count, stream_bytes: s.bytes.len(), deblock: mode });
         windowed.push(Windowed { parts, deblocker });
     }
     let sources: Vec<(&extension::StreamRef, &dyn extension::FrameWindows)> =
         streams.iter().zip(&windowed).map(|(s, w)| (s, w as &dyn extension::FrameWindows)).collect();
     let mut out = doc.clone();
     extension::fill_windows(&mut out, &sources)?;
-    Ok(out)
+    Ok((out, summary))
+}
+
+/// One stream [`decode_document`] decoded: where it was, its size, and the deblocking applied.
+#[derive(Clone, Debug, Serialize)]
+pub struct DecodedStream {
+    pub mesh: usize,
+    pub primitive: usize,
+    pub vertices: usize,
+    pub frames: usize,
+    pub stream_bytes: usize,
+    pub deblock: DeblockMode,
 }
 
 /// A stream decoded but for its frames, which are made and deblocked a window at a time as

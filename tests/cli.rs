@@ -76,6 +76,25 @@ fn every_command_on_a_sample() {
     assert!(out.contains("1 stream(s) decoded") && out.contains("deblocking auto"), "{out}");
     let out = ok(d, &["decode", "y.glb", "-o", "z_off.glb", "--deblock", "off"]);
     assert!(out.contains("deblocking off"), "{out}");
+    let j: Value = serde_json::from_str(&ok(d, &["decode", "y.glb", "-o", "z_json.glb", "--json"])).expect("decode --json is JSON");
+    assert_eq!(j["output_bytes"].as_u64(), Some(std::fs::metadata(d.join("z_json.glb")).unwrap().len()), "{j}");
+    let s = &j["streams"][0];
+    assert!(s["vertices"].as_u64().is_some_and(|v| v > 0) && s["vertices"] == item["vertices"] && s["frames"] == item["frames"], "{j}\n{item}");
+    assert!(s["stream_bytes"] == item["stream_bytes"] && s["deblock"].is_string(), "{j}");
+    assert!(std::fs::read(d.join("z_json.glb")).unwrap() == std::fs::read(d.join("z.glb")).unwrap(), "--json changed the file");
+
+    // A closed stdout (`… --json | head -1`) ends the job quietly, not with a panic.
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_coddyac"))
+        .current_dir(d)
+        .args(["encode", "x.glb", "-o", "piped.glb", "--json"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let done = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&done.stderr);
+    assert!(done.status.success() && !err.contains("panicked"), "{:?}: {err}", done.status);
 
     let j: Value = serde_json::from_str(&ok(d, &["metrics", "x.glb", "z.glb", "--json"])).expect("metrics --json is JSON");
     let m = &j[0]["metrics"];

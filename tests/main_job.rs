@@ -128,7 +128,7 @@ fn run_quality(rel: &str, loaded: &Loaded, q: Quality, dir: &Path) -> Run {
         let (decoded, streams) = pipeline::decode(&cdoc, Some(mode), &DeblockParams::default()).unwrap_or_else(|e| panic!("{what}: decode: {e}"));
         assert_eq!(streams.len(), loaded.items.len(), "{what}: one stream per item");
         // The CLI's decode (frames made a window at a time, never all held) writes the same file.
-        let windowed = pipeline::decode_document(&cdoc, Some(mode), &DeblockParams::default()).unwrap_or_else(|e| panic!("{what}: windowed decode: {e}"));
+        let (windowed, _) = pipeline::decode_document(&cdoc, Some(mode), &DeblockParams::default()).unwrap_or_else(|e| panic!("{what}: windowed decode: {e}"));
         assert!(windowed.to_glb().unwrap() == decoded.to_glb().unwrap(), "{what}: the windowed decode gives another file");
         let dpath = dir.join(format!("decoded-{q:?}-{mode:?}.glb"));
         decoded.save(&dpath).unwrap();
@@ -408,7 +408,7 @@ fn synthetic_document_keeps_everything() {
         let (d, _) = pipeline::decode(&compressed, Some(DeblockMode::Paper), &DeblockParams::default()).unwrap();
         for mode in [None, Some(DeblockMode::Off), Some(DeblockMode::Paper), Some(DeblockMode::Smoothed)] {
             let (whole, _) = pipeline::decode(&compressed, mode, &DeblockParams::default()).unwrap();
-            let windowed = pipeline::decode_document(&compressed, mode, &DeblockParams::default()).unwrap();
+            let (windowed, _) = pipeline::decode_document(&compressed, mode, &DeblockParams::default()).unwrap();
             assert!(windowed.to_glb().unwrap() == whole.to_glb().unwrap(), "{mode:?}: the windowed decode gives another file");
         }
         let p = dir.path().join("decoded.glb");
