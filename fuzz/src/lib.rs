@@ -71,12 +71,16 @@ fn check_gltf_error(e: &gltf::GltfError) {
 }
 
 /// Target 3: the whole decode path, glTF bytes → streams → frames → deblocking → standard glTF,
-/// then the output must serialise and parse again.
+/// then the output must serialise and parse again, and the windowed decode (`coddyac decode`'s)
+/// must give the same file or the same error.
 pub fn decode_path(data: &[u8]) {
     let doc = match Document::from_slice(data, None, NAME) {
         Ok(doc) => doc,
         Err(e) => return check_gltf_error(&e),
     };
+    // The CLI's decode (frames a window at a time) must agree with the whole decode: the same
+    // file, or the same error.
+    let windowed = pipeline::decode_document(&doc, Some(DeblockMode::Paper), &DeblockParams::default());
     match pipeline::decode(&doc, Some(DeblockMode::Paper), &DeblockParams::default()) {
         Ok((out, decoded)) => {
             for (_, a) in &decoded {
@@ -84,8 +88,14 @@ pub fn decode_path(data: &[u8]) {
             }
             let glb = out.to_glb().expect("a decoded document serialises");
             Document::from_slice(&glb, None, NAME).expect("a decoded document parses again");
+            let (w, _) = windowed.expect("the windowed decode fails where the whole decode succeeds");
+            assert!(w.to_glb().expect("a decoded document serialises") == glb, "the windowed decode writes another file");
         }
-        Err(e) => assert!(!e.to_string().is_empty()),
+        Err(e) => {
+            assert!(!e.to_string().is_empty());
+            let w = windowed.err().expect("the windowed decode succeeds where the whole decode fails");
+            assert_eq!(w.to_string(), e.to_string());
+        }
     }
 }
 
