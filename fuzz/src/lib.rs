@@ -93,7 +93,7 @@ pub fn decode_path(data: &[u8]) {
         }
         Err(e) => {
             assert!(!e.to_string().is_empty());
-            let w = windowed.err().expect("the windowed decode succeeds where the whole decode fails");
+            let w = windowed.expect_err("the windowed decode succeeds where the whole decode fails");
             assert_eq!(w.to_string(), e.to_string());
         }
     }

@@ -532,24 +532,27 @@ fn flush(doc: &mut Document, pending: &mut Vec<Deferred>, bases: &[Vec<f32>], en
         items.sort_by_key(|x| x.0);
         let n = 3 * source.frames.vertex_count();
         let mut next = 0;
+        // A frame its window does not hold (a source whose windows skip frames): none written.
+        let mut missing = None;
         let mut visit = |range: std::ops::Range<usize>, window: &[f32]| {
             let take = items[next..].iter().take_while(|x| x.0 < range.end).count();
             let batch = &mut items[next..next + take];
             next += take;
-            let b: Vec<(usize, Bounds)> = batch
+            let b: Vec<(usize, usize, Option<Bounds>)> = batch
                 .par_iter_mut()
                 .map(|(k, i, base, out)| {
-                    let j = *k - range.start;
-                    (*i, put_deltas(out, &window[j * n..(j + 1) * n], &bases[*base]))
+                    let frame = k.checked_sub(range.start).and_then(|j| window.get(j * n..(j + 1) * n));
+                    (*k, *i, frame.map(|f| put_deltas(out, f, &bases[*base])))
                 })
                 .collect();
-            for (i, b) in b {
-                found[i] = Some(b);
+            for (k, i, b) in b {
+                missing = missing.or(b.is_none().then_some(k));
+                found[i] = b;
             }
         };
         source.frames.for_each_window(&mut visit).map_err(|e| GltfError::new(&name, &source.path, e))?;
-        if next < items.len() {
-            return Err(GltfError::new(&name, &source.path, format!("the stream's frames end before frame {}", items[next].0)));
+        if let Some(k) = missing.or(items.get(next).map(|x| x.0)) {
+            return Err(GltfError::new(&name, &source.path, format!("the stream's frames lack frame {k}")));
         }
     }
     for (d, b) in pending.iter().zip(found) {
