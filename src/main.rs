@@ -582,6 +582,7 @@ fn run(command: Command) -> Result<()> {
                     },
                     base: params.clone(),
                     fixed_clusters: clusters.is_some(),
+                    progress: None,
                 }),
             };
             let many = inputs.len() > 1 || output.is_dir();
@@ -598,6 +599,18 @@ fn run(command: Command) -> Result<()> {
                         output.join(format!("{stem}.glb"))
                     } else {
                         output.clone()
+                    };
+                    // Rate control's trials on the bar: a search takes tens of seconds.
+                    let settings = match &settings {
+                        pipeline::Settings::Target(o) if !pb.is_hidden() => {
+                            let (bar, name) = (pb.clone(), input.display().to_string());
+                            let report = move |t: &rate::TrialProgress| {
+                                let best = t.best_bytes.map_or("none yet".to_string(), |b| format!("{b} B"));
+                                bar.set_message(format!("{name}: rate control, trial {} ({}/{} of the budget), best {best}, {}", t.trials, t.spent, t.budget, t.stage));
+                            };
+                            pipeline::Settings::Target(rate::RateOptions { progress: Some(rate::Progress(std::sync::Arc::new(report))), ..o.clone() })
+                        }
+                        other => other.clone(),
                     };
                     let r = (|| {
                         let mut l = pipeline::load(input, &opts).map_err(|e| e.to_string())?;

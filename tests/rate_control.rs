@@ -102,6 +102,24 @@ fn the_search_is_reproducible_and_its_stream_is_a_plain_encode() {
     for x in a.trials.iter().filter(|x| x.feasible) {
         assert!(x.bytes >= t.bytes, "trial {x:?} is feasible and smaller than the chosen {t:?}");
     }
+    // A progress callback hears every trial, in order, and changes nothing.
+    let heard = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let log = heard.clone();
+    let told = RateOptions {
+        progress: Some(rate::Progress(std::sync::Arc::new(move |p: &rate::TrialProgress| {
+            log.lock().unwrap().push((p.trials, p.spent, p.budget, p.best_bytes, p.stage.to_string()));
+        }))),
+        ..options.clone()
+    };
+    let c = rate::search(&anim, &told).expect("search");
+    assert_eq!(c.encoded.bytes, a.encoded.bytes, "the callback changed the stream");
+    let heard = heard.lock().unwrap();
+    assert_eq!(heard.len(), a.trials.len(), "one call per trial");
+    for (i, (n, spent, budget, best, stage)) in heard.iter().enumerate() {
+        assert!(*n == i + 1 && spent >= n && stage == &a.trials[i].stage, "call {i}: {n} {spent}/{budget} {stage}");
+        let smallest = a.trials[..=i].iter().filter(|t| t.feasible).map(|t| t.bytes).min();
+        assert_eq!(*best, smallest, "call {i}: best so far");
+    }
     // A fixed cluster count is kept.
     let fixed = RateOptions { base: Params { clusters: 7, ..Params::default() }, fixed_clusters: true, ..options };
     let f = rate::search(&anim, &fixed).expect("search");

@@ -66,11 +66,36 @@ pub struct RateOptions {
     /// cluster count too when `fixed_clusters`, else it is the first shape's.
     pub base: Params,
     pub fixed_clusters: bool,
+    /// Told after each trial (a progress display); the search does not depend on it.
+    pub progress: Option<Progress>,
+}
+
+/// A search's state after one of its trials, for [`Progress`].
+#[derive(Clone, Debug)]
+pub struct TrialProgress<'t> {
+    /// Trials made, and the budget spent (trials plus analyses) against the budget.
+    pub trials: usize,
+    pub spent: usize,
+    pub budget: usize,
+    /// The smallest stream that meets the target so far, in bytes.
+    pub best_bytes: Option<usize>,
+    /// The move that made the trial.
+    pub stage: &'t str,
+}
+
+/// The callback of [`RateOptions::progress`].
+#[derive(Clone)]
+pub struct Progress(pub std::sync::Arc<dyn Fn(&TrialProgress) + Send + Sync>);
+
+impl std::fmt::Debug for Progress {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Progress(..)")
+    }
 }
 
 impl RateOptions {
     pub fn new(target: Target) -> Self {
-        RateOptions { target, max_kg: Some(DEFAULT_MAX_KG), base: Params::default(), fixed_clusters: false }
+        RateOptions { target, max_kg: Some(DEFAULT_MAX_KG), base: Params::default(), fixed_clusters: false, progress: None }
     }
 }
 
@@ -667,6 +692,10 @@ impl<'s, 'a> Search<'s, 'a> {
         self.trials.push(Trial { params, stage: stage.to_string(), bytes: encoded.bytes.len(), bpfv, sted, kg, feasible });
         // An infeasible trial is never chosen: its stream is not kept.
         self.encoded.push(feasible.then_some(encoded));
+        if let Some(p) = &self.options.progress {
+            let best_bytes = self.trials.iter().filter(|t| t.feasible).map(|t| t.bytes).min();
+            (p.0)(&TrialProgress { trials: self.trials.len(), spent: self.spent(), budget: self.budget, best_bytes, stage });
+        }
         Ok(self.trials.len() - 1)
     }
 
