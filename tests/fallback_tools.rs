@@ -81,6 +81,9 @@ fn check(input: &Path, name: &str) {
     let (dp, sp) = pipeline::decode(&plain, None, &params).unwrap_or_else(|e| panic!("{name}: decode plain: {e}"));
     let (df, sf) = pipeline::decode(&fb, None, &params).unwrap_or_else(|e| panic!("{name}: decode fallback: {e}"));
     assert_eq!(sp.len(), sf.len(), "{name}: stream count");
+    // The CLI's decode (a window of frames at a time) writes the same file from the fallback one.
+    let (wf, _) = pipeline::decode_document(&fb, None, &params).unwrap_or_else(|e| panic!("{name}: windowed decode fallback: {e}"));
+    assert!(wf.to_glb().unwrap() == df.to_glb().unwrap(), "{name}: the windowed decode of the fallback file differs");
     for ((_, x), (_, y)) in sp.iter().zip(&sf) {
         assert_eq!((x.vertex_count, x.frame_count), (y.vertex_count, y.frame_count), "{name}: decoded counts");
         assert!(same_bits(&x.positions, &y.positions), "{name}: decoded streams differ");
