@@ -162,6 +162,11 @@ const DELTA_MIN: i32 = -4 * 4;
 const DELTA_MAX: i32 = 3 * 4;
 /// Steps along the PCA error for one shape at most.
 const ERROR_STEPS: usize = 5;
+/// The largest factor one secant step moves the PCA error by, before a bracket exists. At ×8
+/// the first solve's third trial on crane went to 0.00057 (a 561 KB stream, the search's
+/// memory peak, its f64 bases and projectors); at ×4 the four files' streams are the same
+/// (pcow's 343 B smaller) and crane's rate control peaks 3–6 MiB lower (eleventh round).
+const MAX_STEP: f64 = 4.0;
 /// A measure whose slope against the error falls under this fraction of the first guess
 /// is saturating (the other bits bound it): the error alone will not reach the target.
 const SATURATION: f64 = 0.35;
@@ -793,13 +798,14 @@ impl<'s, 'a> Search<'s, 'a> {
                     t.clamp(l + 0.1 * (u - l), u - 0.1 * (u - l))
                 }
                 _ => {
-                    // Aim slightly inside the feasible side, and never jump more than ×8. A step
-                    // that gave the same stream was too short to change a basis size: twice it.
+                    // Aim slightly inside the feasible side, and never jump more than
+                    // [`MAX_STEP`]. A step that gave the same stream was too short to change a
+                    // basis size: twice it.
                     let t = match prev {
                         Some((px, _)) if repeated => x + 2.0 * (x - px),
                         _ => x - (h + 0.01) / slope,
                     };
-                    t.clamp(x - 8f64.ln(), x + 8f64.ln()).clamp(lo, hi)
+                    t.clamp(x - MAX_STEP.ln(), x + MAX_STEP.ln()).clamp(lo, hi)
                 }
             };
             if (next - x).abs() < 1e-3 {
