@@ -126,11 +126,11 @@ fn per_second(n: u64, s: f64) -> f64 {
 
 /// Decodes a compressed GLB in memory as `coddyac decode` does (`pipeline::decode_document`:
 /// each stream's frames made, deblocked and written a window at a time); returns the GLB.
-pub fn decode_windowed(compressed: &[u8], name: &str) -> Result<Vec<u8>, pipeline::Error> {
+pub fn decode_windowed(compressed: &[u8], name: &str) -> Result<(Vec<u8>, Vec<pipeline::DecodedStream>), pipeline::Error> {
     let doc = Document::from_slice(compressed, None, name)?;
-    let (out, _) = pipeline::decode_document(&doc, None, &DeblockParams::default())?;
+    let (out, streams) = pipeline::decode_document(&doc, None, &DeblockParams::default())?;
     drop(doc);
-    Ok(out.into_glb()?)
+    Ok((out.into_glb()?, streams))
 }
 
 /// Decodes a compressed GLB in memory with every frame made at once (`pipeline::decode`: the
@@ -140,14 +140,10 @@ pub fn decode_staged(compressed: &[u8], name: &str) -> Result<(Vec<u8>, Vec<Anim
     let mut st = DecodeStages::default();
     let t = Instant::now();
     let doc = Document::from_slice(compressed, None, name)?;
-    let streams = extension::streams(&doc)?;
+    let streams = pipeline::streams_to_decode(&doc)?;
     st.parse = t.elapsed().as_secs_f64();
-    if streams.is_empty() {
-        return Err(pipeline::Error::Input(format!("{name}: no {} streams in this file", extension::EXTENSION)));
-    }
     let mut decoded = Vec::with_capacity(streams.len());
-    for s in streams {
-        let at = format!("{name}: meshes[{}].primitives[{}]", s.slots.mesh, s.slots.primitive);
+    for (at, s) in streams {
         let (mut d, times) = codec::decode_timed(&s.bytes).map_err(|source| pipeline::Error::Codec { file: at.clone(), source })?;
         add_times(&mut st.codec, &times);
         let t = Instant::now();
@@ -220,16 +216,9 @@ pub fn decode_peak_in_child(compressed: &Path) -> Option<u64> {
 pub fn decode_peak(path: &Path) -> Result<serde_json::Value, String> {
     let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let t = Instant::now();
-    let name = path.display().to_string();
-    let glb = decode_windowed(&bytes, &name).map_err(|e| e.to_string())?;
+    let (glb, streams) = decode_windowed(&bytes, &path.display().to_string()).map_err(|e| e.to_string())?;
     let seconds = t.elapsed().as_secs_f64();
-    let doc = Document::from_slice(&bytes, None, &name).map_err(|e| e.to_string())?;
-    // Vertices from each primitive's POSITION accessor.
-    let vertices = |m: usize, p: usize| {
-        let position = doc.json["meshes"][m]["primitives"][p]["attributes"]["POSITION"].as_u64().unwrap_or(u64::MAX) as usize;
-        doc.list("accessors").get(position).and_then(|a| a["count"].as_u64()).unwrap_or(0) as usize
-    };
-    let vf: usize = extension::streams(&doc).map_err(|e| e.to_string())?.iter().map(|s| s.slots.frame_count * vertices(s.slots.mesh, s.slots.primitive)).sum();
+    let vf: usize = streams.iter().map(|s| s.vertices * s.frames).sum();
     Ok(serde_json::json!({"file": path, "seconds": seconds, "output_bytes": glb.len(), "vertex_frames": vf, "peak_rss_bytes": peak_rss()}))
 }
 
@@ -319,7 +308,7 @@ fn bench_loaded(loaded: Loaded, file: &str, load_seconds: f64, opts: &BenchOptio
     for _ in 0..opts.repeat.max(1) {
         reset_peak_rss();
         let t = Instant::now();
-        let glb = decode_windowed(&compressed, file)?;
+        let (glb, _) = decode_windowed(&compressed, file)?;
         decode_seconds = decode_seconds.min(t.elapsed().as_secs_f64());
         decode_peak_rss_bytes = decode_peak_rss_bytes.max(peak_rss());
         drop(glb);

@@ -12,6 +12,10 @@ use coddyac::{gltf, samples};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde_json::json;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
 
 /// `println!` that ends the process quietly once stdout is closed (`coddyac … --json | head`):
 /// the job is done by then, and the standard macro would panic on the closed pipe.
@@ -27,10 +31,6 @@ macro_rules! println {
         }
     }};
 }
-use std::io::IsTerminal;
-use std::path::{Path, PathBuf};
-use std::process::ExitCode;
-use std::time::Instant;
 
 /// What encoding one input gave: (output path, bytes written, item reports), or the error.
 type EncodeOutcome = std::result::Result<(PathBuf, u64, Vec<ItemReport>), String>;

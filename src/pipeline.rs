@@ -598,16 +598,21 @@ fn permute(a: &Animation, order: &[u32], file: &str) -> Result<Animation, Error>
     codec::order::permute(a, order).map_err(|source| Error::Codec { file: file.to_string(), source })
 }
 
-/// Decodes every stream of a compressed document into standard glTF.
-pub fn decode(doc: &Document, mode: Option<DeblockMode>, params: &DeblockParams) -> Result<(Document, Vec<(extension::StreamRef, Animation)>), Error> {
-    let file = doc.name.clone();
+/// The streams of a compressed document, each with where it sits (`FILE: meshes[m].primitives[p]`,
+/// for errors): what every decode starts from. A document without any is an error.
+pub fn streams_to_decode(doc: &Document) -> Result<Vec<(String, extension::StreamRef)>, Error> {
     let streams = extension::streams(doc)?;
     if streams.is_empty() {
-        return Err(Error::Input(format!("{file}: no {} streams in this file", extension::EXTENSION)));
+        return Err(Error::Input(format!("{}: no {} streams in this file", doc.name, extension::EXTENSION)));
     }
+    Ok(streams.into_iter().map(|s| (format!("{}: meshes[{}].primitives[{}]", doc.name, s.slots.mesh, s.slots.primitive), s)).collect())
+}
+
+/// Decodes every stream of a compressed document into standard glTF.
+pub fn decode(doc: &Document, mode: Option<DeblockMode>, params: &DeblockParams) -> Result<(Document, Vec<(extension::StreamRef, Animation)>), Error> {
+    let streams = streams_to_decode(doc)?;
     let mut decoded = Vec::with_capacity(streams.len());
-    for s in streams {
-        let at = format!("{file}: meshes[{}].primitives[{}]", s.slots.mesh, s.slots.primitive);
+    for (at, s) in streams {
         let mut d = codec::decode(&s.bytes).map_err(|source| Error::Codec { file: at.clone(), source })?;
         deblock_decoded(&mut d, mode, params, &at)?;
         decoded.push((s, d.animation));
@@ -621,15 +626,10 @@ pub fn decode(doc: &Document, mode: Option<DeblockMode>, params: &DeblockParams)
 /// written into the document's morph-target deltas a window of frames at a time, so they are
 /// never all held beside the document (the CLI's decode; the same document as [`decode`]'s).
 pub fn decode_document(doc: &Document, mode: Option<DeblockMode>, params: &DeblockParams) -> Result<(Document, Vec<DecodedStream>), Error> {
-    let file = doc.name.clone();
-    let streams = extension::streams(doc)?;
-    if streams.is_empty() {
-        return Err(Error::Input(format!("{file}: no {} streams in this file", extension::EXTENSION)));
-    }
+    let streams = streams_to_decode(doc)?;
     let mut windowed = Vec::with_capacity(streams.len());
     let mut summary = Vec::with_capacity(streams.len());
-    for s in &streams {
-        let at = format!("{file}: meshes[{}].primitives[{}]", s.slots.mesh, s.slots.primitive);
+    for (at, s) in &streams {
         let parts = codec::decode_parts(&s.bytes).map_err(|source| Error::Codec { file: at.clone(), source })?;
         let d = &parts.decoded;
         let mode = mode.unwrap_or_else(|| codec::signal::default_mode(d));
@@ -639,7 +639,7 @@ pub fn decode_document(doc: &Document, mode: Option<DeblockMode>, params: &Deblo
         windowed.push(Windowed { parts, deblocker });
     }
     let sources: Vec<(&extension::StreamRef, &dyn extension::FrameWindows)> =
-        streams.iter().zip(&windowed).map(|(s, w)| (s, w as &dyn extension::FrameWindows)).collect();
+        streams.iter().zip(&windowed).map(|((_, s), w)| (s, w as &dyn extension::FrameWindows)).collect();
     let mut out = doc.clone();
     extension::fill_windows(&mut out, &sources)?;
     Ok((out, summary))
@@ -674,13 +674,12 @@ impl extension::FrameWindows for Windowed {
         &self.parts.decoded.animation.triangles
     }
     fn first_frame(&self) -> Result<Vec<f32>, String> {
-        use codec::signal::DecodedFrames;
-        let n = 3 * self.vertex_count();
         let mut first = Vec::new();
-        // The first window alone: `Err(None)` stops after it.
-        let stopped = DecodedFrames::for_each_window(&self.parts, |range, window| {
-            self.deblocker.apply_window(range.start, window).map_err(|e| Some(format!("deblocking: {e}")))?;
-            first = window[..n.min(window.len())].to_vec();
+        // Frame 0 alone, a window of one (the same bits whatever the window), and `Err(None)`
+        // stops after it: the windows that follow make it again with the rest.
+        let stopped = self.parts.for_each_window(1, |range, frame| {
+            self.deblocker.apply_window(range.start, frame).map_err(|e| Some(format!("deblocking: {e}")))?;
+            first = frame.to_vec();
             Err::<(), Option<String>>(None)
         });
         match stopped {

@@ -154,7 +154,7 @@ fn staged_decode_equals_the_pipeline_decode() {
     let doc = Document::from_slice(&compressed, None, "tube").unwrap();
     let (out, streams) = pipeline::decode(&doc, None, &DeblockParams::default()).unwrap();
     assert_eq!(glb, out.to_glb().unwrap());
-    assert_eq!(bench::decode_windowed(&compressed, "tube").unwrap(), glb, "the windowed decode (coddyac decode's) gives another file");
+    assert_eq!(bench::decode_windowed(&compressed, "tube").unwrap().0, glb, "the windowed decode (coddyac decode's) gives another file");
     assert_eq!(frames.len(), 1);
     assert_eq!(frames[0].positions, streams[0].1.positions);
     assert!(stages.codec.total() > 0.0);
