@@ -3,7 +3,7 @@
 //! Exit codes: 0 success, 1 bad input or a failed job, 2 usage error.
 
 use clap::{Parser, Subcommand, ValueEnum};
-use coddyac::codec::{rate, BasisSize, Params, Quality};
+use coddyac::codec::{rate, BasisSize, Params, Quality, DEFAULT_EDGE_METRIC, MAX_EDGE_METRIC};
 use coddyac::deblock::DeblockParams;
 use coddyac::gltf::{Document, ReadOptions};
 use coddyac::metrics::{StedContext, StedParams};
@@ -160,6 +160,12 @@ enum Command {
         /// pays their cost; RHO, default 1, is a basis sample's bits over a coefficient's).
         #[arg(long, value_parser = parse_basis_sizes, value_name = "RULE")]
         basis_sizes: Option<BasisSize>,
+        /// The PCA's metric: W > 0 chooses each cluster's basis for the trajectories' errors plus
+        /// W² times those of their differences along edges, relative to each edge's length
+        /// (what STED sees); 0 (the presets') for the paper's plain PCA of the trajectories.
+        /// Rate control tries W (default 4) after its search with the plain PCA; 0 turns that off.
+        #[arg(long, value_parser = parse_weight, value_name = "W")]
+        edge_metric: Option<f64>,
         /// Longest segment in frames.
         #[arg(long)]
         segment_frames: Option<usize>,
@@ -372,6 +378,14 @@ fn parse_bits(s: &str) -> std::result::Result<(u8, i8), String> {
     Ok(((q / 4) as u8, (q % 4) as i8))
 }
 
+/// `--edge-metric`: a weight in 0..=MAX_EDGE_METRIC.
+fn parse_weight(s: &str) -> std::result::Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(w) if w.is_finite() && (0.0..=MAX_EDGE_METRIC).contains(&w) => Ok(w),
+        _ => Err(format!("{s:?}: the weight must be a number in 0..={MAX_EDGE_METRIC}")),
+    }
+}
+
 /// `--basis-sizes`: `equation3`, `equal-slope` or `equal-slope:RHO`.
 fn parse_basis_sizes(s: &str) -> std::result::Result<BasisSize, String> {
     match s.split_once(':') {
@@ -526,6 +540,7 @@ fn run(command: Command) -> Result<()> {
             basis_bits,
             rd_basis_steps,
             basis_sizes,
+            edge_metric,
             segment_frames,
             target_bpfv,
             target_sted,
@@ -562,6 +577,9 @@ fn run(command: Command) -> Result<()> {
             if let Some(x) = basis_sizes {
                 params.basis_size = x;
             }
+            if let Some(x) = edge_metric {
+                params.edge_metric_weight = x;
+            }
             if let Some(x) = segment_frames {
                 params.segment_frames = x;
             }
@@ -582,6 +600,7 @@ fn run(command: Command) -> Result<()> {
                     },
                     base: params.clone(),
                     fixed_clusters: clusters.is_some(),
+                    edge_metric: edge_metric.unwrap_or(DEFAULT_EDGE_METRIC),
                     progress: None,
                 }),
             };

@@ -239,6 +239,7 @@ fn params_from_a_report_repeat_rate_controls_choice() {
     rich["basis_quarters"] = Value::from(1);
     rich["rd_basis_steps"] = Value::from(true);
     rich["basis_size"] = serde_json::json!({"Lagrangian": 0.75});
+    rich["edge_metric_weight"] = Value::from(2.5);
     std::fs::write(dir.path().join("rich.json"), rich.to_string()).unwrap();
     ok(dir.path(), &["encode", s, "-o", "rich.glb", "--params", "rich.json"]);
     let preset: Value = serde_json::from_str(&ok(dir.path(), &["encode", s, "-o", "x.glb", "--json"])).unwrap();
@@ -249,7 +250,7 @@ fn params_from_a_report_repeat_rate_controls_choice() {
     let (error, clusters, segment) = (rich["pca_error"].to_string(), rich["clusters"].to_string(), rich["segment_frames"].to_string());
     let (fb, bb) = ((num("feature_bits") + 0.5).to_string(), (num("basis_bits") + 0.25).to_string());
     let mut flags = vec!["encode", s, "-o", "flags.glb", "--error", &error, "--clusters", &clusters, "--segment-frames", &segment];
-    flags.extend(["--feature-bits", &fb, "--basis-bits", &bb, "--rd-basis-steps", "--basis-sizes", "equal-slope:0.75"]);
+    flags.extend(["--feature-bits", &fb, "--basis-bits", &bb, "--rd-basis-steps", "--basis-sizes", "equal-slope:0.75", "--edge-metric", "2.5"]);
     if rich["reorder_vertices"] == true {
         flags.push("--reorder");
     }
@@ -263,4 +264,17 @@ fn params_from_a_report_repeat_rate_controls_choice() {
     assert!(err.contains("multiple of 0.25"), "{err}");
     let err = fails(dir.path(), &["encode", s, "-o", "x.glb", "--basis-sizes", "equal-slope:-1"], 2);
     assert!(err.contains("RHO"), "{err}");
+    // The PCA's metric: the presets' is the paper's (weight 0, left out of the settings, as
+    // in a report from before the metric), a weight asks for the edge metric, and nothing
+    // but a weight is taken.
+    assert!(preset["files"][0]["items"][0]["params"].get("edge_metric_weight").is_none(), "the presets' PCA is the plain one");
+    ok(dir.path(), &["encode", s, "-o", "plain.glb"]);
+    let metric: Value = serde_json::from_str(&ok(dir.path(), &["encode", s, "-o", "metric.glb", "--edge-metric", "4", "--json"])).unwrap();
+    assert_eq!(metric["files"][0]["items"][0]["params"]["edge_metric_weight"], 4.0);
+    assert!(bytes("plain.glb") != bytes("metric.glb"), "--edge-metric 4 gave the plain PCA's file");
+    for bad in ["=-1", "=nan", "=1e9", "=four"] {
+        let flag = format!("--edge-metric{bad}");
+        let err = fails(dir.path(), &["encode", s, "-o", "x.glb", &flag], 2);
+        assert!(err.contains("weight"), "{bad}: {err}");
+    }
 }

@@ -120,6 +120,17 @@ fn the_search_is_reproducible_and_its_stream_is_a_plain_encode() {
         let smallest = a.trials[..=i].iter().filter(|t| t.feasible).map(|t| t.bytes).min();
         assert_eq!(*best, smallest, "call {i}: best so far");
     }
+    // The PCA in the edge metric is tried last, beyond the budget: the search with the plain
+    // PCA alone makes the same trials up to there, and a stream no smaller.
+    let plain = rate::search(&anim, &RateOptions { edge_metric: 0.0, ..options.clone() }).expect("search");
+    assert!(plain.trials.iter().all(|t| t.params.edge_metric_weight == 0.0 && !t.stage.contains("metric")));
+    let first = a.trials.iter().position(|t| t.params.edge_metric_weight > 0.0).expect("a trial in the edge metric");
+    assert_eq!(a.trials[first].stage, "PCA in the edge metric");
+    assert_eq!(a.trials[first].params.edge_metric_weight, codec::DEFAULT_EDGE_METRIC);
+    for (x, y) in a.trials[..first].iter().zip(&plain.trials) {
+        assert!(x.params == y.params && x.bytes == y.bytes, "{x:?} against {y:?}");
+    }
+    assert!(a.encoded.bytes.len() <= plain.encoded.bytes.len(), "{} > {}", a.encoded.bytes.len(), plain.encoded.bytes.len());
     // A fixed cluster count is kept.
     let fixed = RateOptions { base: Params { clusters: 7, ..Params::default() }, fixed_clusters: true, ..options };
     let f = rate::search(&anim, &fixed).expect("search");

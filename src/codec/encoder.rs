@@ -8,7 +8,7 @@ use super::error::CodecError;
 use super::features::{self, FeatureModels, SegmentGeometry};
 use super::layout;
 use super::params::{BasisSize, Params};
-use super::pca::{self, decompose, Decomposition};
+use super::pca::{self, decompose_with, Decomposition, EdgeMetric};
 use super::stream::{put_f32, put_u32, tag, StreamWriter};
 use super::{segments, Header, SectionSizes};
 use crate::animation::Animation;
@@ -155,6 +155,7 @@ pub struct Analysis<'p, 'a> {
     segment_frames: usize,
     max_basis: usize,
     edge_adaptive_steps: bool,
+    edge_metric_weight: f64,
     k: usize,
     kmeans_iterations: usize,
     labels: Vec<u32>,
@@ -231,14 +232,18 @@ impl<'a> Prepared<'a> {
         for &gk in &self.geometry_vertices {
             members[labels[gk] as usize].push(gk);
         }
+        let weight = params.edge_metric_weight;
+        let edges = if weight > 0.0 { cluster_edges(&self.conn, &labels, &members) } else { vec![Vec::new(); k] };
         let decompositions = segments(f, params.segment_frames)
             .map(|range| {
                 let dim = 3 * range.len();
                 members
                     .par_iter()
-                    .map(|m| {
+                    .zip(edges.par_iter())
+                    .map(|(m, edges)| {
                         let rows = self.cluster_rows(m, range.clone());
-                        let d = decompose(&rows, dim, params.max_basis);
+                        let metric = (weight > 0.0).then(|| EdgeMetric::new(&rows, dim, edges, weight, edge_length));
+                        let d = decompose_with(&rows, dim, params.max_basis, metric);
                         let taken = d.truncate(&rows, edge_length, params.pca_error).basis.ncols();
                         // Rate control's first steps go to finer errors: room for a quarter of
                         // this one (a finer one computes the directions again).
@@ -259,6 +264,7 @@ impl<'a> Prepared<'a> {
             segment_frames: params.segment_frames,
             max_basis: params.max_basis,
             edge_adaptive_steps: params.edge_adaptive_steps,
+            edge_metric_weight: params.edge_metric_weight,
             k,
             kmeans_iterations: clustering.iterations,
             labels,
@@ -311,6 +317,7 @@ impl Analysis<'_, '_> {
             && self.segment_frames == params.segment_frames
             && self.max_basis == params.max_basis
             && self.edge_adaptive_steps == params.edge_adaptive_steps
+            && self.edge_metric_weight == params.edge_metric_weight
     }
 
     /// Quantises and codes everything with `params`' PCA error and bits: the same bytes as
@@ -528,6 +535,9 @@ fn check_params(p: &Params) -> Result<(), CodecError> {
             p.feature_step_bits()
         ));
     }
+    if !(p.edge_metric_weight.is_finite() && (0.0..=super::params::MAX_EDGE_METRIC).contains(&p.edge_metric_weight)) {
+        return bad(format!("edge metric weight {} must be a number in 0..={}", p.edge_metric_weight, super::params::MAX_EDGE_METRIC));
+    }
     if let BasisSize::Lagrangian(rho) = p.basis_size {
         if !(rho.is_finite() && rho >= 0.0) {
             return bad(format!("equal-slope basis sizes: ρ {rho} must be a finite number ≥ 0"));
@@ -540,6 +550,33 @@ fn check_params(p: &Params) -> Result<(), CodecError> {
 }
 
 /// Mean length, over frames, of the edges inside each cluster (0 where a cluster has none).
+/// Each cluster's edges between two of its members (as indices into `members[c]`; copies
+/// stand for their roots), each once, sorted.
+fn cluster_edges(conn: &connectivity::Connectivity, labels: &[u32], members: &[Vec<usize>]) -> Vec<Vec<(u32, u32)>> {
+    let mut position = vec![u32::MAX; labels.len()];
+    for m in members {
+        for (i, &v) in m.iter().enumerate() {
+            position[v] = i as u32;
+        }
+    }
+    let mut out = vec![Vec::new(); members.len()];
+    for t in &conn.triangles {
+        for e in 0..3 {
+            let a = features::root(&conn.predictors, t[e] as usize);
+            let b = features::root(&conn.predictors, t[(e + 1) % 3] as usize);
+            if a != b && labels[a] == labels[b] && position[a] != u32::MAX && position[b] != u32::MAX {
+                let (i, j) = (position[a], position[b]);
+                out[labels[a] as usize].push((i.min(j), i.max(j)));
+            }
+        }
+    }
+    for list in &mut out {
+        list.sort_unstable();
+        list.dedup();
+    }
+    out
+}
+
 fn cluster_edge_lengths(anim: &Animation, triangles: &[[u32; 3]], labels: &[u32], source: &[usize], k: usize) -> Vec<f64> {
     let mut edges: Vec<(u32, u32)> = triangles
         .iter()

@@ -25,7 +25,7 @@ pub mod stream;
 
 pub use encoder::{encode_recorded, prepare, Analysis, EncodeReport, Encoded, Prepared, SectionRecordings};
 pub use error::{CodecError, ErrorKind};
-pub use params::{BasisSize, Params, Quality};
+pub use params::{BasisSize, Params, Quality, DEFAULT_EDGE_METRIC, MAX_EDGE_METRIC};
 pub use signal::{DeblockMode, Signalling};
 
 use crate::animation::Animation;

@@ -43,6 +43,13 @@ pub struct Params {
     pub max_basis: usize,
     /// Scale each cluster's feature step by its mean edge length (finer where edges are short).
     pub edge_adaptive_steps: bool,
+    /// The PCA's metric: 0 for the paper's (the eigenvectors of SᵀS), w > 0 for those of
+    /// Sᵀ(I + L)S, L the Laplacian of the cluster's edges weighted (w · l / l_e)² (l the
+    /// mean edge length, l_e the edge's). The basis then keeps what edges' lengths see, as
+    /// STED does, before what moves a neighbourhood as a whole. Encoder only; rate control
+    /// tries it (`RateOptions::edge_metric`), the presets do not.
+    #[serde(skip_serializing_if = "is_zero_f64", default)]
+    pub edge_metric_weight: f64,
     /// Run the paper's deblocking on the encoder's own decoded frames and signal, per
     /// frame, where it lowers STED (the DBLK section).
     pub signal_deblocking: bool,
@@ -52,6 +59,17 @@ pub struct Params {
     /// the whole primitive (every attribute and the indices) before encoding.
     pub reorder_vertices: bool,
 }
+
+/// The largest [`Params::edge_metric_weight`]: beyond it the edges' term is all there is, in
+/// 64-bit arithmetic, and the trajectories' own error no longer counts.
+pub const MAX_EDGE_METRIC: f64 = 1000.0;
+
+/// The edge metric's weight that rate control tries by default (`RateOptions::edge_metric`;
+/// crane at its rate-controlled settings: 4.5% smaller at the same STED, 1, 2, 6, 10 and 16
+/// gain less). The presets keep the paper's plain PCA: at the same PCA error the metric
+/// spends more bytes for a lower STED, and its largest errors can be larger (0.25 against
+/// 0.17 on `tests/hostile_geometry.rs`'s degenerate grid).
+pub const DEFAULT_EDGE_METRIC: f64 = 4.0;
 
 /// The rule for the basis size of each cluster. Encoder only: the stream carries every N_c.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -76,6 +94,10 @@ impl BasisSize {
 
 fn is_zero(x: &i8) -> bool {
     *x == 0
+}
+
+fn is_zero_f64(x: &f64) -> bool {
+    *x == 0.0
 }
 
 fn is_false(x: &bool) -> bool {
@@ -136,6 +158,7 @@ impl Default for Params {
             segment_frames: 256,
             max_basis: 200,
             edge_adaptive_steps: true,
+            edge_metric_weight: 0.0,
             signal_deblocking: true,
             reorder_vertices: false,
         }

@@ -43,8 +43,9 @@ pub struct Decomposition {
     /// the frames' size again (17 MB of f64 on samba), and a threshold takes a few of them.
     /// A threshold that needs more computes them again from the rows, the same bits.
     held: Mutex<DMatrix<f64>>,
-    /// The `decompose` bound, to compute the directions again.
+    /// The `decompose` bound and metric, to compute the directions again.
     max_basis: usize,
+    edges: Option<EdgeMetric>,
     dim: usize,
     /// Equation-3 errors with 0, 1, 2, … vectors, as far as a truncation needed them: a
     /// later threshold that they answer costs nothing.
@@ -76,19 +77,156 @@ struct ErrorCurve {
 
 /// The decomposition of `rows` (n × D row-major) into at most `max_basis` directions.
 pub fn decompose(rows: &[f32], dim: usize, max_basis: usize) -> Decomposition {
-    let mean = mean_trajectory(rows, dim);
-    let (values, vectors) = directions(rows, dim, &mean, max_basis);
-    Decomposition { mean, values, held: Mutex::new(vectors), max_basis, dim, curve: Mutex::new(ErrorCurve::default()) }
+    decompose_with(rows, dim, max_basis, None)
 }
 
-/// The principal directions of `rows` around `mean`: the same bits on every call.
-fn directions(rows: &[f32], dim: usize, mean: &[f64], max_basis: usize) -> (Vec<f64>, DMatrix<f64>) {
+/// [`decompose`] in the metric of `edges` when given (see [`EdgeMetric`]).
+pub fn decompose_with(rows: &[f32], dim: usize, max_basis: usize, edges: Option<EdgeMetric>) -> Decomposition {
+    let mean = mean_trajectory(rows, dim);
+    let (values, vectors) = directions(rows, dim, &mean, max_basis, edges.as_ref());
+    Decomposition { mean, values, held: Mutex::new(vectors), max_basis, dim, edges, curve: Mutex::new(ErrorCurve::default()) }
+}
+
+/// Edges between a cluster's trajectories and their weights: the directions are then those
+/// of C = Sᵀ(I + Λ + L)S, with L the graph Laplacian of the weighted edges (and Λ the weight of
+/// rows that no edge touches, see [`EdgeMetric::lone`]), instead of SᵀS. A
+/// direction is so chosen for the squared error of the trajectories plus that of the
+/// weighted differences along edges. STED (the error the encoder is asked to meet) sees
+/// edges' relative changes in length, not where a neighbourhood sits: with weight
+/// (w · l / l_e)², what a basis leaves out of an edge of length l_e counts as STED counts it.
+pub struct EdgeMetric {
+    /// Row r's neighbours are `neighbours[offsets[r]..offsets[r + 1]]` (each edge both ways).
+    offsets: Vec<u32>,
+    neighbours: Vec<(u32, f64)>,
+    /// The weight of a row that no edge touches, on its own error: the mean of the rows'
+    /// summed edge weights, so that it counts as much as a row with edges (a vertex in no
+    /// triangle, or whose neighbours are all in other clusters, would otherwise be left to
+    /// a basis that serves the others: twice the error of the plain PCA in
+    /// `tests/hostile_geometry.rs`).
+    lone: f64,
+}
+
+impl EdgeMetric {
+    /// `edges`: pairs of row indices (each once, in any order) of `rows` (n × D); each
+    /// weighted (`weight` · `edge_length` / its mean length over the rows' frames)². Pairs
+    /// of coincident trajectories (length 0) are left out.
+    pub fn new(rows: &[f32], dim: usize, edges: &[(u32, u32)], weight: f64, edge_length: f64) -> EdgeMetric {
+        let n = rows.len() / dim.max(1);
+        let frames = (dim / 3).max(1) as f64;
+        let mut weighted: Vec<(u32, u32, f64)> = Vec::with_capacity(2 * edges.len());
+        for &(a, b) in edges {
+            let (ra, rb) = (&rows[a as usize * dim..(a as usize + 1) * dim], &rows[b as usize * dim..(b as usize + 1) * dim]);
+            let length = ra
+                .chunks_exact(3)
+                .zip(rb.chunks_exact(3))
+                .map(|(p, q)| (0..3).map(|c| (p[c] as f64 - q[c] as f64).powi(2)).sum::<f64>().sqrt())
+                .sum::<f64>()
+                / frames;
+            if length > 0.0 && length.is_finite() {
+                let k = (weight * edge_length / length).powi(2);
+                weighted.push((a, b, k));
+                weighted.push((b, a, k));
+            }
+        }
+        weighted.sort_unstable_by_key(|x| (x.0, x.1));
+        let mut offsets = vec![0u32; n + 1];
+        for &(a, _, _) in &weighted {
+            offsets[a as usize + 1] += 1;
+        }
+        for r in 0..n {
+            offsets[r + 1] += offsets[r];
+        }
+        let connected = (0..n).filter(|&r| offsets[r + 1] > offsets[r]).count();
+        let lone = if connected > 0 { weighted.iter().map(|w| w.2).sum::<f64>() / connected as f64 } else { 0.0 };
+        EdgeMetric { offsets, neighbours: weighted.into_iter().map(|(_, b, k)| (b, k)).collect(), lone }
+    }
+
+    /// The row's edges, each with its weight.
+    fn edges_of(&self, r: usize) -> &[(u32, f64)] {
+        &self.neighbours[self.offsets[r] as usize..self.offsets[r + 1] as usize]
+    }
+
+    /// The weight on the row's own error beyond 1: [`EdgeMetric::lone`] for a row without edges.
+    fn own(&self, r: usize) -> f64 {
+        if self.offsets[r + 1] > self.offsets[r] { 0.0 } else { self.lone }
+    }
+
+    /// Row r of (I + Λ + L)S for S the rows centred on `mean`: (1 + λ_r)(s_r − m) + Σ k (s_r − s_u),
+    /// λ_r the [`EdgeMetric::own`] weight.
+    fn row(&self, rows: &[f32], dim: usize, mean: &[f64], r: usize, out: &mut [f64]) {
+        let own = &rows[r * dim..(r + 1) * dim];
+        let scale = 1.0 + self.own(r);
+        for ((o, &x), &m) in out.iter_mut().zip(own).zip(mean) {
+            *o = scale * (x as f64 - m);
+        }
+        for &(u, k) in self.edges_of(r) {
+            let other = &rows[u as usize * dim..(u as usize + 1) * dim];
+            for ((o, &x), &y) in out.iter_mut().zip(own).zip(other) {
+                *o += k * (x as f64 - y as f64);
+            }
+        }
+    }
+}
+
+/// The principal directions of `rows` around `mean` (in the metric of `edges`): the same bits
+/// on every call.
+fn directions(rows: &[f32], dim: usize, mean: &[f64], max_basis: usize, edges: Option<&EdgeMetric>) -> (Vec<f64>, DMatrix<f64>) {
     let n = rows.len() / dim;
     let limit = max_basis.min(dim).min(n.saturating_sub(1));
     if limit == 0 {
         return (Vec::new(), DMatrix::zeros(dim, 0));
     }
-    principal_directions(rows, dim, mean, limit)
+    match edges {
+        Some(e) if !e.neighbours.is_empty() => metric_directions(rows, dim, mean, limit, e),
+        _ => principal_directions(rows, dim, mean, limit),
+    }
+}
+
+/// The top `m` eigenpairs of Sᵀ(I + Λ + L)S (D × D), made as the upper triangle of Sᵀ·Z with
+/// Z = (I + Λ + L)S, [`GRAM_BLOCK`] rows at a time (a symmetric matrix: only rounding tells the
+/// triangles apart, and one of them is kept).
+fn metric_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize, edges: &EdgeMetric) -> (Vec<f64>, DMatrix<f64>) {
+    if rows.len() / dim < dim {
+        small_metric_directions(rows, dim, mean, m, edges)
+    } else {
+        gram_metric_directions(rows, dim, mean, m, edges)
+    }
+}
+
+/// [`metric_directions`] from the D × D matrix.
+fn gram_metric_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize, edges: &EdgeMetric) -> (Vec<f64>, DMatrix<f64>) {
+    let n = rows.len() / dim;
+    let mut upper = upper_zeros(dim);
+    let (mut s, mut z) = (Vec::new(), Vec::new());
+    let mut row = vec![0f64; dim];
+    // Two blocks (S's and Z's) in flight per worker: a quarter of the Gram's block each.
+    const BLOCK: usize = GRAM_BLOCK / 4;
+    for start in (0..n).step_by(BLOCK) {
+        let r = BLOCK.min(n - start);
+        s.clear();
+        s.resize(r * dim, 0f64);
+        z.clear();
+        z.resize(r * dim, 0f64);
+        for i in 0..r {
+            let own = &rows[(start + i) * dim..(start + i + 1) * dim];
+            edges.row(rows, dim, mean, start + i, &mut row);
+            for d in 0..dim {
+                s[d * r + i] = own[d] as f64 - mean[d];
+                z[d * r + i] = row[d];
+            }
+        }
+        add_cross(&mut upper, &s, &z, r);
+    }
+    let eig = SymmetricEigen::new(mirror(upper));
+    let order = descending(&eig.eigenvalues);
+    let top = order.first().map_or(0.0, |&i| eig.eigenvalues[i]).max(1e-300);
+    let count = order.iter().take(m).take_while(|&&i| eig.eigenvalues[i] > RANK_TOLERANCE * top).count();
+    let vecs = canonical_signs(DMatrix::from_fn(dim, count, |d, j| eig.eigenvectors[(d, order[j])]));
+    // Each direction's plain energy Σ (s·e)², what it takes off the squared error: equation
+    // 3's estimates and the equal-slope gains read the values so, whatever chose the vectors.
+    use rayon::prelude::*;
+    let values = (0..count).into_par_iter().map(|j| coefficients(rows, mean, &vecs.column(j)).iter().map(|y| y * y).sum()).collect();
+    (values, vecs)
 }
 
 /// Locks, taking the data of a poisoned lock (a panic elsewhere leaves it consistent).
@@ -211,7 +349,7 @@ impl Decomposition {
     /// Makes sure the first `count` directions are held, computing them again if released.
     fn hold_at_least(&self, held: &mut DMatrix<f64>, rows: &[f32], count: usize) {
         if held.ncols() < count.min(self.values.len()) {
-            let (values, vectors) = directions(rows, self.dim, &self.mean, self.max_basis);
+            let (values, vectors) = directions(rows, self.dim, &self.mean, self.max_basis, self.edges.as_ref());
             debug_assert_eq!(values, self.values, "the directions are computed again with other bits");
             *held = vectors;
         }
@@ -384,33 +522,121 @@ fn principal_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize) -> (Ve
                 break;
             }
             let u = eig.eigenvectors.column(i);
-            let mut v = DVector::from_fn(dim, |d, _| (0..n).fold(0.0, |acc, r| acc + st[(d, r)] * u[r]));
-            // Re-orthogonalise against the vectors already taken (rounding in Sᵀu).
-            for c in &cols {
-                let dot = c.dot(&v);
-                v -= c * dot;
-            }
-            let norm = v.norm();
-            // Also stops on a NaN norm (which `norm <= 0.0` would let through).
-            #[allow(clippy::neg_cmp_op_on_partial_ord)]
-            if !(norm > 0.0) {
-                break;
-            }
+            let v = DVector::from_fn(dim, |d, _| (0..n).fold(0.0, |acc, r| acc + st[(d, r)] * u[r]));
+            let Some(v) = orthonormal_to(&cols, v) else { break };
             vals.push(lambda);
-            cols.push(v / norm);
+            cols.push(v);
         }
         let vecs = if cols.is_empty() { DMatrix::zeros(dim, 0) } else { DMatrix::from_columns(&cols) };
         (vals, vecs)
     };
-    // Fix each vector's sign (largest component positive) so the output is canonical.
-    let mut vectors = vectors;
+    (values, canonical_signs(vectors))
+}
+
+/// [`metric_directions`] for fewer rows than dimensions, from n × n matrices (a cluster of a
+/// few hundred trajectories of many frames: the D × D matrices would be the frames' size
+/// again). With M = I + Λ + L = R·Rᵀ (Cholesky; M is positive definite), the eigenvectors y of
+/// H = Rᵀ(SSᵀ)R give those of Sᵀ M S as Sᵀ R y, with the same eigenvalues.
+fn small_metric_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize, edges: &EdgeMetric) -> (Vec<f64>, DMatrix<f64>) {
+    let n = rows.len() / dim;
+    let st = DMatrix::from_fn(dim, n, |d, r| rows[r * dim + d] as f64 - mean[d]);
+    // Each n × n matrix is dropped as soon as the next is made: a cluster of nearly D rows
+    // holds several of the frames' size in flight otherwise.
+    let g = gram(&st);
+    drop(st);
+    // M, then its Cholesky factor in place (lower triangle, column-major), by plain loops.
+    let mut r = vec![0f64; n * n];
+    for row in 0..n {
+        r[row * n + row] = 1.0 + edges.own(row);
+        for &(u, k) in edges.edges_of(row) {
+            r[row * n + row] += k;
+            r[row * n + u as usize] -= k;
+        }
+    }
+    for j in 0..n {
+        let mut diagonal = r[j * n + j];
+        for k in 0..j {
+            diagonal -= r[k * n + j] * r[k * n + j];
+        }
+        let diagonal = diagonal.max(f64::MIN_POSITIVE).sqrt();
+        r[j * n + j] = diagonal;
+        for i in j + 1..n {
+            let mut x = r[j * n + i];
+            for k in 0..j {
+                x -= r[k * n + i] * r[k * n + j];
+            }
+            r[j * n + i] = x / diagonal;
+        }
+    }
+    for j in 0..n {
+        for i in 0..j {
+            r[j * n + i] = 0.0;
+        }
+    }
+    // T = G·R, then H = Rᵀ·T (its upper triangle; R[k][j] = 0 for k < j).
+    use rayon::prelude::*;
+    let mut t = vec![0f64; n * n];
+    t.par_chunks_mut(n).enumerate().for_each(|(j, column)| {
+        for k in j..n {
+            let rkj = r[j * n + k];
+            for (i, x) in column.iter_mut().enumerate() {
+                *x += g[(i, k)] * rkj;
+            }
+        }
+    });
+    drop(g);
+    let upper: Vec<Vec<f64>> =
+        (0..n).into_par_iter().map(|j| (0..=j).map(|i| (i..n).map(|k| r[i * n + k] * t[j * n + k]).sum()).collect()).collect();
+    drop(t);
+    let eig = SymmetricEigen::new(mirror(upper));
+    let order = descending(&eig.eigenvalues);
+    let top = order.first().map_or(0.0, |&i| eig.eigenvalues[i]).max(1e-300);
+    let mut cols: Vec<DVector<f64>> = Vec::new();
+    for &i in order.iter().take(m) {
+        if eig.eigenvalues[i] <= RANK_TOLERANCE * top {
+            break;
+        }
+        let y = eig.eigenvectors.column(i);
+        let x: Vec<f64> = (0..n).map(|row| (0..=row).map(|k| r[k * n + row] * y[k]).sum()).collect();
+        // Sᵀx from the rows (S is not held beside the n × n matrices).
+        let mut v = DVector::zeros(dim);
+        for (row, &xc) in rows.chunks_exact(dim).zip(&x) {
+            for ((o, &value), &m) in v.iter_mut().zip(row).zip(mean) {
+                *o += (value as f64 - m) * xc;
+            }
+        }
+        let Some(v) = orthonormal_to(&cols, v) else { break };
+        cols.push(v);
+    }
+    let vecs = canonical_signs(if cols.is_empty() { DMatrix::zeros(dim, 0) } else { DMatrix::from_columns(&cols) });
+    let values = (0..vecs.ncols()).into_par_iter().map(|j| coefficients(rows, mean, &vecs.column(j)).iter().map(|y| y * y).sum()).collect();
+    (values, vecs)
+}
+
+/// `v` re-orthogonalised against the vectors already taken (rounding in Sᵀu) and normalised;
+/// `None` where nothing of it is left (a zero or NaN norm, which `norm <= 0.0` would let through).
+fn orthonormal_to(cols: &[DVector<f64>], mut v: DVector<f64>) -> Option<DVector<f64>> {
+    for c in cols {
+        let dot = c.dot(&v);
+        v -= c * dot;
+    }
+    let norm = v.norm();
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
+    if !(norm > 0.0) {
+        return None;
+    }
+    Some(v / norm)
+}
+
+/// Fixes each vector's sign (largest component positive) so the output is canonical.
+fn canonical_signs(mut vectors: DMatrix<f64>) -> DMatrix<f64> {
     for mut col in vectors.column_iter_mut() {
         let (imax, _) = col.iter().enumerate().fold((0, 0.0f64), |b, (i, &x)| if x.abs() > b.1 { (i, x.abs()) } else { b });
         if col[imax] < 0.0 {
             col.neg_mut();
         }
     }
-    (values, vectors)
+    vectors
 }
 
 /// MᵀM of a column-major M, symmetric, by plain loops in a fixed order: BLAS-style kernels
@@ -453,10 +679,16 @@ fn upper_zeros(size: usize) -> Vec<Vec<f64>> {
 /// Adds the column dot products of `m` (column-major, `rows` per column) onto the upper
 /// triangle (`upper[j][i]`, i ≤ j), each continuing its sum in row order; columns in parallel.
 fn add_gram(upper: &mut [Vec<f64>], m: &[f64], rows: usize) {
+    add_cross(upper, m, m, rows);
+}
+
+/// Adds AᵀB's upper triangle (`upper[j][i]` += column i of `a` · column j of `b`, i ≤ j, in
+/// row order) for column-major `a` and `b` of `rows` rows; columns in parallel.
+fn add_cross(upper: &mut [Vec<f64>], a: &[f64], b: &[f64], rows: usize) {
     use rayon::prelude::*;
-    let column = |c: usize| &m[c * rows..(c + 1) * rows];
+    let column = |c: usize| &a[c * rows..(c + 1) * rows];
     upper.par_iter_mut().enumerate().for_each(|(j, out)| {
-        let cj = column(j);
+        let bj = &b[j * rows..(j + 1) * rows];
         // Eight entries at a time: eight independent sums (each still in index order)
         // that the compiler can keep in vector lanes.
         const W: usize = 8;
@@ -464,7 +696,7 @@ fn add_gram(upper: &mut [Vec<f64>], m: &[f64], rows: usize) {
         while i0 + W <= j + 1 {
             let cs: [&[f64]; W] = std::array::from_fn(|l| column(i0 + l));
             let mut acc: [f64; W] = std::array::from_fn(|l| out[i0 + l]);
-            for (k, &y) in cj.iter().enumerate() {
+            for (k, &y) in bj.iter().enumerate() {
                 for l in 0..W {
                     acc[l] += cs[l][k] * y;
                 }
@@ -474,7 +706,7 @@ fn add_gram(upper: &mut [Vec<f64>], m: &[f64], rows: usize) {
         }
         for (i, o) in out.iter_mut().enumerate().skip(i0) {
             let mut acc = *o;
-            for (x, y) in column(i).iter().zip(cj) {
+            for (x, y) in column(i).iter().zip(bj) {
                 acc += x * y;
             }
             *o = acc;
@@ -643,6 +875,91 @@ mod tests {
         assert!(d.gains().windows(2).all(|w| w[0] >= w[1]));
         let slope = equal_slope(std::iter::once((&d, n, 100.0)), 0.5, 1e-3);
         assert!(d.count_at_slope(slope * 4.0, 100.0) <= d.count_at_slope(slope, 100.0));
+    }
+
+    /// A chain of `n` trajectories (D = 12): a ramp along u (much energy, little difference
+    /// between neighbours) plus ±b along w, alternating (little energy, all of it in the
+    /// differences); and the chain's edges.
+    #[allow(clippy::type_complexity)]
+    fn ramp_and_zigzag(n: usize, b: f64) -> (Vec<f32>, usize, Vec<f64>, Vec<f64>, Vec<(u32, u32)>) {
+        let dim = 12;
+        let unit = |f: &dyn Fn(usize) -> f64| {
+            let v: Vec<f64> = (0..dim).map(f).collect();
+            let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+            v.into_iter().map(|x| x / norm).collect::<Vec<f64>>()
+        };
+        let u = unit(&|d| 1.0 + d as f64);
+        // Orthogonal to u: a sign pattern with Σ (1 + d) · s_d = 0 (1+4+6+7+9+12 = 2+3+5+8+10+11).
+        let w = unit(&|d| {
+            if [0, 3, 5, 6, 8, 11].contains(&d) {
+                1.0
+            } else {
+                -1.0
+            }
+        });
+        let mut rows = Vec::new();
+        for i in 0..n {
+            let a = 4.0 * (i as f64 / n as f64 - 0.5);
+            let z = if i % 2 == 0 { b } else { -b };
+            rows.extend((0..dim).map(|d| (10.0 + a * u[d] + z * w[d]) as f32));
+        }
+        let edges = (0..n as u32 - 1).map(|i| (i, i + 1)).collect();
+        (rows, dim, u, w, edges)
+    }
+
+    #[test]
+    fn the_edge_metric_takes_first_what_edges_see() {
+        let (rows, dim, u, w, edges) = ramp_and_zigzag(60, 0.5);
+        let along = |d: &Decomposition, v: &[f64]| lock(&d.held).column(0).iter().zip(v).map(|(a, b)| a * b).sum::<f64>().abs();
+        let plain = decompose(&rows, dim, 4);
+        assert!(along(&plain, &u) > 0.999, "the plain PCA takes the ramp first");
+        let metric = decompose_with(&rows, dim, 4, Some(EdgeMetric::new(&rows, dim, &edges, 1.0, 1.0)));
+        assert!(along(&metric, &w) > 0.999, "the edge metric takes the zigzag first");
+        // Its values are each direction's plain energy (n · rms²), whatever the order.
+        let all = metric.truncate_to(&rows, 1.0, 4);
+        for (g, r) in metric.gains().iter().zip(&all.coefficient_rms) {
+            assert!((g - 60.0 * r * r).abs() <= 1e-9 * g.max(1.0));
+        }
+        assert!(metric.gains()[0] < metric.gains()[1]);
+        // No edges: the plain PCA, bit for bit.
+        let none = decompose_with(&rows, dim, 4, Some(EdgeMetric::new(&rows, dim, &[], 1.0, 1.0)));
+        assert_eq!(*lock(&none.held), *lock(&plain.held));
+        assert_eq!(none.values, plain.values);
+    }
+
+    #[test]
+    fn few_rows_give_the_edge_metric_directions_of_the_d_by_d_matrix() {
+        let (n, dim) = (45, 60);
+        let rows = noisy_rows(n, dim);
+        let edges: Vec<(u32, u32)> = (0..n as u32 - 1).map(|i| (i, i + 1)).chain((0..n as u32 - 5).map(|i| (i, i + 5))).collect();
+        let metric = EdgeMetric::new(&rows, dim, &edges, 1.5, 0.5);
+        let mean = mean_trajectory(&rows, dim);
+        let (small_values, small) = small_metric_directions(&rows, dim, &mean, 20, &metric);
+        let (values, vectors) = gram_metric_directions(&rows, dim, &mean, 20, &metric);
+        assert_eq!(small.ncols(), 20);
+        for j in 0..20 {
+            let dot: f64 = small.column(j).dot(&vectors.column(j));
+            assert!(dot > 1.0 - 1e-8, "direction {j}: {dot}");
+            assert!((small_values[j] - values[j]).abs() <= 1e-8 * values[j], "value {j}");
+        }
+    }
+
+    #[test]
+    fn released_directions_in_the_edge_metric_come_back_with_the_same_bits() {
+        let (n, dim) = (300, 60);
+        let rows = noisy_rows(n, dim);
+        let edges: Vec<(u32, u32)> = (0..n as u32 - 1).map(|i| (i, i + 1)).chain((0..n as u32 - 7).map(|i| (i, i + 7))).collect();
+        let metric = || Some(EdgeMetric::new(&rows, dim, &edges, 2.0, 0.5));
+        let fresh = decompose_with(&rows, dim, 40, metric()).truncate(&rows, 0.5, 1e-4);
+        let d = decompose_with(&rows, dim, 40, metric());
+        let loose = d.truncate(&rows, 0.5, 0.05);
+        d.keep(loose.basis.ncols());
+        let tight = d.truncate(&rows, 0.5, 1e-4);
+        assert!(tight.basis.ncols() > loose.basis.ncols());
+        assert_eq!(tight.basis, fresh.basis);
+        assert_eq!(tight.error.to_bits(), fresh.error.to_bits());
+        // Another basis than the plain PCA's.
+        assert_ne!(decompose(&rows, dim, 40).truncate(&rows, 0.5, 1e-4).basis, fresh.basis);
     }
 
     #[test]

@@ -21,6 +21,7 @@
 //! default way ([`super::signal::default_mode`]), against the original.
 
 use super::encoder::{prepare, Analysis, Encoded, Prepared};
+use super::params::{DEFAULT_EDGE_METRIC, MAX_EDGE_METRIC};
 use super::{BasisSize, CodecError, Params};
 use crate::animation::Animation;
 use crate::deblock::DeblockParams;
@@ -66,6 +67,9 @@ pub struct RateOptions {
     /// cluster count too when `fixed_clusters`, else it is the first shape's.
     pub base: Params,
     pub fixed_clusters: bool,
+    /// The weight of the PCA's edge metric ([`Params::edge_metric_weight`]) that the search
+    /// tries as its last shift; 0 for the plain PCA only. The base's own weight is not read.
+    pub edge_metric: f64,
     /// Told after each trial (a progress display); the search does not depend on it.
     pub progress: Option<Progress>,
 }
@@ -95,7 +99,14 @@ impl std::fmt::Debug for Progress {
 
 impl RateOptions {
     pub fn new(target: Target) -> Self {
-        RateOptions { target, max_kg: Some(DEFAULT_MAX_KG), base: Params::default(), fixed_clusters: false, progress: None }
+        RateOptions {
+            target,
+            max_kg: Some(DEFAULT_MAX_KG),
+            base: Params::default(),
+            fixed_clusters: false,
+            edge_metric: DEFAULT_EDGE_METRIC,
+            progress: None,
+        }
     }
 }
 
@@ -211,6 +222,9 @@ const POLISH_STEPS: usize = 2;
 const POLISH_AIM: f64 = 0.002;
 /// The rate–distortion rule's first offset from its optimum, in quarter bits.
 const RD_OFFSET: i32 = -8;
+/// Trials (an analysis counted as [`ANALYSIS_COST`]) the edge metric's shift may spend beyond
+/// the budget: its solve and its quarter bits.
+const METRIC_TRIALS: usize = ANALYSIS_COST + 12;
 /// Bits of a basis sample over bits of a coefficient for the equal-slope basis sizes (pcow's
 /// grid: ρ 0.77, 1 and 2 within 0.1%).
 const SIZES_RHO: f64 = 1.0;
@@ -232,6 +246,8 @@ struct Shape {
     rd: bool,
     /// Basis sizes at equal slope ([`BasisSize::Lagrangian`]) instead of equation 3.
     sizes: bool,
+    /// The PCA in the edge metric (the base's [`Params::edge_metric_weight`]) rather than the plain one.
+    metric: bool,
 }
 
 impl Shape {
@@ -246,8 +262,14 @@ impl Shape {
             basis_quarters: basis_q.rem_euclid(4) as i8,
             rd_basis_steps: self.rd || base.rd_basis_steps,
             basis_size: if self.sizes { BasisSize::Lagrangian(SIZES_RHO) } else { base.basis_size },
+            edge_metric_weight: self.metric_weight(base),
             ..base.clone()
         }
+    }
+
+    /// The base's weight in the edge metric, 0 for the plain PCA.
+    fn metric_weight(&self, base: &Params) -> f64 {
+        if self.metric { base.edge_metric_weight } else { 0.0 }
     }
 }
 
@@ -302,6 +324,12 @@ pub fn search(anim: &Animation, options: &RateOptions) -> Result<RateOutcome, Ra
             return Err(RateError::InvalidTarget(format!("KG bound {m} must be a finite number > 0")));
         }
     }
+    let w = options.edge_metric;
+    if !(w.is_finite() && (0.0..=MAX_EDGE_METRIC).contains(&w)) {
+        return Err(RateError::InvalidTarget(format!("edge metric weight {w} must be a number in 0..={MAX_EDGE_METRIC}")));
+    }
+    // The shapes in the metric take the weight from the base (the others 0).
+    let options = &RateOptions { base: Params { edge_metric_weight: w, ..options.base.clone() }, ..options.clone() };
     let prepared = prepare(anim)?;
     let context = StedContext::new(anim, &StedParams::default())?;
     let mut s = Search {
@@ -345,10 +373,10 @@ struct Search<'s, 'a> {
     /// one being tried (an analysis holds the clusters and their PCA: holding one per cluster
     /// count tried raised the search's peak by that much each).
     analyses: Vec<Analysis<'s, 'a>>,
-    /// Every cluster count analysed so far (the budget counts each once, held or not).
-    analysed: Vec<usize>,
-    /// The cluster count of the best trial so far, whose analysis is kept.
-    keep: Option<usize>,
+    /// Every cluster count and PCA metric analysed so far (the budget counts each once, held or not).
+    analysed: Vec<(usize, bool)>,
+    /// The cluster count and metric of the best trial so far, whose analysis is kept.
+    keep: Option<(usize, bool)>,
     trials: Vec<Trial>,
     /// Per trial, its stream while it can still be chosen (feasible trials only).
     encoded: Vec<Option<Encoded>>,
@@ -373,7 +401,7 @@ struct Search<'s, 'a> {
 impl<'s, 'a> Search<'s, 'a> {
     fn run(&mut self) -> Result<RateOutcome, RateError> {
         let base = &self.options.base;
-        let mut shape = Shape { clusters: base.clusters, feature_q: 4 * 11, delta_q: 0, rd: false, sizes: false };
+        let mut shape = Shape { clusters: base.clusters, feature_q: 4 * 11, delta_q: 0, rd: false, sizes: false, metric: false };
         let mut error = paired_error(11);
         // First the feature bits: step them until the target lies inside the PCA error's
         // range, solving for the error at each.
@@ -384,7 +412,7 @@ impl<'s, 'a> Search<'s, 'a> {
             let (found, side) = self.solve(shape, error, "feature bits")?;
             if let Some(i) = found {
                 best = found;
-                self.keep = Some(shape.clusters);
+                self.keep = Some((shape.clusters, shape.metric));
                 self.keep_stream(i);
                 break;
             }
@@ -479,17 +507,29 @@ impl<'s, 'a> Search<'s, 'a> {
                 clusters("clusters ×0.75", 3, 4),
                 ("rate–distortion basis steps", Box::new(|s: Shape| (!s.rd).then_some(Shape { rd: true, delta_q: RD_OFFSET, ..s }))),
             ];
+            // The PCA in the edge metric, last and outside the budget: it gains where the
+            // coefficients dominate (crane, samba: 3–4%), not on horse-gallop or pcow, whose
+            // searches from the start in it ended 1% larger; so the search keeps the plain
+            // PCA's path and its trials, and takes the metric only where it does better there.
             // Where the bases outweigh the coefficients the rule's coarser basis pays most (pcow's
             // grid: −3.4% with equal-slope sizes), and a K shift costs an analysis: the rule first.
             if basis_heavy {
                 shifts.rotate_right(1);
             }
+            if base.edge_metric_weight > 0.0 {
+                shifts.push(("PCA in the edge metric", Box::new(|s: Shape| (!s.metric).then_some(Shape { metric: true, ..s }))));
+            }
             // One step each (a second K ×4/3 on horse-gallop, 32 → 43, cost an analysis and
             // two trials for nothing, and left the rule's solve without budget).
             for (name, step) in shifts.iter() {
                 let Some(candidate) = step(shape) else { continue };
-                if self.spent() >= self.budget || self.solved.contains(&candidate) {
+                let free = candidate.metric && !shape.metric;
+                if (self.spent() >= self.budget && !free) || self.solved.contains(&candidate) {
                     continue;
+                }
+                let (spent_before, budget_before) = (self.spent(), self.budget);
+                if free {
+                    self.budget += METRIC_TRIALS;
                 }
                 self.incumbent = Some(b);
                 self.slack = SHIFT_SLACK;
@@ -504,8 +544,12 @@ impl<'s, 'a> Search<'s, 'a> {
                         (shape, b) = (s2, c2);
                     }
                 }
-                self.keep = Some(shape.clusters);
+                self.keep = Some((shape.clusters, shape.metric));
                 self.keep_stream(b);
+                if free {
+                    // What it spent is not taken from the moves after it.
+                    self.budget = budget_before + (self.spent() - spent_before);
+                }
             }
             (shape, b) = self.refine(shape, b, &quarter_moves)?;
             b = self.polish(shape, b)?;
@@ -544,7 +588,7 @@ impl<'s, 'a> Search<'s, 'a> {
                     if let Some(i) = won {
                         b = i;
                         shape = candidate;
-                        self.keep = Some(shape.clusters);
+                        self.keep = Some((shape.clusters, shape.metric));
                         improved = true;
                     }
                     self.keep_stream(b);
@@ -662,24 +706,25 @@ impl<'s, 'a> Search<'s, 'a> {
     }
 
     /// The analysis for `clusters`, made for PCA errors around `pca_error` if it is not held.
-    fn analysis(&mut self, clusters: usize, pca_error: f64) -> usize {
+    fn analysis(&mut self, shape: Shape, pca_error: f64) -> usize {
         let base = &self.options.base;
-        let p = Params { clusters, pca_error, ..base.clone() };
+        let clusters = shape.clusters;
+        let p = Params { clusters, pca_error, edge_metric_weight: shape.metric_weight(base), ..base.clone() };
         if let Some(i) = self.analyses.iter().position(|a| a.serves(&p)) {
             return i;
         }
         // Only the best shape's analysis is held beside the new one (a move back to another
         // cluster count analyses it again: the same analysis, since it depends on the
         // animation and the parameters only).
-        if let Some(k) = self.keep {
-            let kept = Params { clusters: k, ..base.clone() };
+        if let Some((k, metric)) = self.keep {
+            let kept = Params { clusters: k, edge_metric_weight: Shape { metric, ..shape }.metric_weight(base), ..base.clone() };
             self.analyses.retain(|a| a.serves(&kept));
             self.analyses.iter().for_each(|a| a.release_spare());
         }
         let prepared: &'s Prepared<'a> = self.prepared;
         self.analyses.push(prepared.analyse(&p));
-        if !self.analysed.contains(&clusters) {
-            self.analysed.push(clusters);
+        if !self.analysed.contains(&(clusters, shape.metric)) {
+            self.analysed.push((clusters, shape.metric));
         }
         self.analyses.len() - 1
     }
@@ -690,7 +735,7 @@ impl<'s, 'a> Search<'s, 'a> {
         if let Some(i) = self.trials.iter().position(|t| t.params == params) {
             return Ok(i);
         }
-        let a = self.analysis(shape.clusters, params.pca_error);
+        let a = self.analysis(shape, params.pca_error);
         let (encoded, m) = evaluate(&self.analyses[a], self.anim, self.context, &params)?;
         let (bpfv, sted, kg) = (m.bpfv, m.sted, m.kg);
         let feasible = self.feasible(bpfv, sted, kg);
@@ -923,7 +968,7 @@ impl<'s, 'a> Search<'s, 'a> {
                 let within: Vec<&Trial> = self.trials.iter().filter(|t| t.bpfv <= b).collect();
                 if within.is_empty() {
                     // Below the stream's fixed cost: say what the coarsest stream costs.
-                    let coarse = Shape { clusters: 1, feature_q: BITS_MIN, delta_q: 0, rd: false, sizes: false };
+                    let coarse = Shape { clusters: 1, feature_q: BITS_MIN, delta_q: 0, rd: false, sizes: false, metric: false };
                     let nearest = match self.trial(coarse, ERROR_MAX, "coarsest") {
                         Ok(i) => self.trials[i].bpfv.min(smallest),
                         Err(_) => smallest,
@@ -959,7 +1004,7 @@ impl<'s, 'a> Search<'s, 'a> {
             }
             Target::Sted(_) | Target::Kg(_) => {
                 // Report the finest setting's error when the search did not reach the end.
-                let fine = Shape { clusters: self.options.base.clusters, feature_q: BITS_MAX, delta_q: 4, rd: false, sizes: false };
+                let fine = Shape { clusters: self.options.base.clusters, feature_q: BITS_MAX, delta_q: 4, rd: false, sizes: false, metric: false };
                 let _ = self.trial(fine, ERROR_MIN, "finest");
                 let kg_target = matches!(self.options.target, Target::Kg(_));
                 let nearest = self
