@@ -549,7 +549,6 @@ fn check_params(p: &Params) -> Result<(), CodecError> {
     Ok(())
 }
 
-/// Mean length, over frames, of the edges inside each cluster (0 where a cluster has none).
 /// Each cluster's edges between two of its members (as indices into `members[c]`; copies
 /// stand for their roots), each once, sorted.
 fn cluster_edges(conn: &connectivity::Connectivity, labels: &[u32], members: &[Vec<usize>]) -> Vec<Vec<(u32, u32)>> {
@@ -577,6 +576,7 @@ fn cluster_edges(conn: &connectivity::Connectivity, labels: &[u32], members: &[V
     out
 }
 
+/// Mean length, over frames, of the edges inside each cluster (0 where a cluster has none).
 fn cluster_edge_lengths(anim: &Animation, triangles: &[[u32; 3]], labels: &[u32], source: &[usize], k: usize) -> Vec<f64> {
     let mut edges: Vec<(u32, u32)> = triangles
         .iter()

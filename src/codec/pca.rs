@@ -182,9 +182,8 @@ fn directions(rows: &[f32], dim: usize, mean: &[f64], max_basis: usize, edges: O
     }
 }
 
-/// The top `m` eigenpairs of Sᵀ(I + Λ + L)S (D × D), made as the upper triangle of Sᵀ·Z with
-/// Z = (I + Λ + L)S, [`GRAM_BLOCK`] rows at a time (a symmetric matrix: only rounding tells the
-/// triangles apart, and one of them is kept).
+/// The top `m` eigenpairs of Sᵀ(I + Λ + L)S (D × D), from whichever of the D × D and the n × n
+/// matrices is smaller.
 fn metric_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize, edges: &EdgeMetric) -> (Vec<f64>, DMatrix<f64>) {
     if rows.len() / dim < dim {
         small_metric_directions(rows, dim, mean, m, edges)
@@ -193,7 +192,9 @@ fn metric_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize, edges: &E
     }
 }
 
-/// [`metric_directions`] from the D × D matrix.
+/// [`metric_directions`] from the D × D matrix, made as the upper triangle of Sᵀ·Z with
+/// Z = (I + Λ + L)S, a block of rows at a time (a symmetric matrix: only rounding tells the
+/// triangles apart, and one of them is kept).
 fn gram_metric_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize, edges: &EdgeMetric) -> (Vec<f64>, DMatrix<f64>) {
     let n = rows.len() / dim;
     let mut upper = upper_zeros(dim);
