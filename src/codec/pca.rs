@@ -185,17 +185,25 @@ fn directions(rows: &[f32], dim: usize, mean: &[f64], max_basis: usize, edges: O
 /// The top `m` eigenpairs of Sᵀ(I + Λ + L)S (D × D), from whichever of the D × D and the n × n
 /// matrices is smaller.
 fn metric_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize, edges: &EdgeMetric) -> (Vec<f64>, DMatrix<f64>) {
-    if rows.len() / dim < dim {
+    let vectors = canonical_signs(if rows.len() / dim < dim {
         small_metric_directions(rows, dim, mean, m, edges)
     } else {
         gram_metric_directions(rows, dim, mean, m, edges)
-    }
+    });
+    (plain_energies(rows, mean, &vectors), vectors)
+}
+
+/// Each direction's plain energy Σ (s·e)², what it takes off the squared error: equation 3's
+/// estimates and the equal-slope gains read the values so, whatever chose the vectors.
+fn plain_energies(rows: &[f32], mean: &[f64], vectors: &DMatrix<f64>) -> Vec<f64> {
+    use rayon::prelude::*;
+    (0..vectors.ncols()).into_par_iter().map(|j| coefficients(rows, mean, &vectors.column(j)).iter().map(|y| y * y).sum()).collect()
 }
 
 /// [`metric_directions`] from the D × D matrix, made as the upper triangle of Sᵀ·Z with
 /// Z = (I + Λ + L)S, a block of rows at a time (a symmetric matrix: only rounding tells the
 /// triangles apart, and one of them is kept).
-fn gram_metric_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize, edges: &EdgeMetric) -> (Vec<f64>, DMatrix<f64>) {
+fn gram_metric_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize, edges: &EdgeMetric) -> DMatrix<f64> {
     let n = rows.len() / dim;
     let mut upper = upper_zeros(dim);
     let (mut s, mut z) = (Vec::new(), Vec::new());
@@ -222,12 +230,7 @@ fn gram_metric_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize, edge
     let order = descending(&eig.eigenvalues);
     let top = order.first().map_or(0.0, |&i| eig.eigenvalues[i]).max(1e-300);
     let count = order.iter().take(m).take_while(|&&i| eig.eigenvalues[i] > RANK_TOLERANCE * top).count();
-    let vecs = canonical_signs(DMatrix::from_fn(dim, count, |d, j| eig.eigenvectors[(d, order[j])]));
-    // Each direction's plain energy Σ (s·e)², what it takes off the squared error: equation
-    // 3's estimates and the equal-slope gains read the values so, whatever chose the vectors.
-    use rayon::prelude::*;
-    let values = (0..count).into_par_iter().map(|j| coefficients(rows, mean, &vecs.column(j)).iter().map(|y| y * y).sum()).collect();
-    (values, vecs)
+    DMatrix::from_fn(dim, count, |d, j| eig.eigenvectors[(d, order[j])])
 }
 
 /// Locks, taking the data of a poisoned lock (a panic elsewhere leaves it consistent).
@@ -538,14 +541,15 @@ fn principal_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize) -> (Ve
 /// few hundred trajectories of many frames: the D × D matrices would be the frames' size
 /// again). With M = I + Λ + L = R·Rᵀ (Cholesky; M is positive definite), the eigenvectors y of
 /// H = Rᵀ(SSᵀ)R give those of Sᵀ M S as Sᵀ R y, with the same eigenvalues.
-fn small_metric_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize, edges: &EdgeMetric) -> (Vec<f64>, DMatrix<f64>) {
+fn small_metric_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize, edges: &EdgeMetric) -> DMatrix<f64> {
     let n = rows.len() / dim;
     let st = DMatrix::from_fn(dim, n, |d, r| rows[r * dim + d] as f64 - mean[d]);
     // Each n × n matrix is dropped as soon as the next is made: a cluster of nearly D rows
     // holds several of the frames' size in flight otherwise.
     let g = gram(&st);
     drop(st);
-    // M, then its Cholesky factor in place (lower triangle, column-major), by plain loops.
+    // M, then its Cholesky factor in place (lower triangle, column-major), by plain loops;
+    // what is above the diagonal (M's entries) is never read again.
     let mut r = vec![0f64; n * n];
     for row in 0..n {
         r[row * n + row] = 1.0 + edges.own(row);
@@ -567,11 +571,6 @@ fn small_metric_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize, edg
                 x -= r[k * n + i] * r[k * n + j];
             }
             r[j * n + i] = x / diagonal;
-        }
-    }
-    for j in 0..n {
-        for i in 0..j {
-            r[j * n + i] = 0.0;
         }
     }
     // T = G·R, then H = Rᵀ·T (its upper triangle; R[k][j] = 0 for k < j).
@@ -609,9 +608,7 @@ fn small_metric_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize, edg
         let Some(v) = orthonormal_to(&cols, v) else { break };
         cols.push(v);
     }
-    let vecs = canonical_signs(if cols.is_empty() { DMatrix::zeros(dim, 0) } else { DMatrix::from_columns(&cols) });
-    let values = (0..vecs.ncols()).into_par_iter().map(|j| coefficients(rows, mean, &vecs.column(j)).iter().map(|y| y * y).sum()).collect();
-    (values, vecs)
+    if cols.is_empty() { DMatrix::zeros(dim, 0) } else { DMatrix::from_columns(&cols) }
 }
 
 /// `v` re-orthogonalised against the vectors already taken (rounding in Sᵀu) and normalised;
@@ -935,8 +932,9 @@ mod tests {
         let edges: Vec<(u32, u32)> = (0..n as u32 - 1).map(|i| (i, i + 1)).chain((0..n as u32 - 5).map(|i| (i, i + 5))).collect();
         let metric = EdgeMetric::new(&rows, dim, &edges, 1.5, 0.5);
         let mean = mean_trajectory(&rows, dim);
-        let (small_values, small) = small_metric_directions(&rows, dim, &mean, 20, &metric);
-        let (values, vectors) = gram_metric_directions(&rows, dim, &mean, 20, &metric);
+        let small = canonical_signs(small_metric_directions(&rows, dim, &mean, 20, &metric));
+        let vectors = canonical_signs(gram_metric_directions(&rows, dim, &mean, 20, &metric));
+        let (small_values, values) = (plain_energies(&rows, &mean, &small), plain_energies(&rows, &mean, &vectors));
         assert_eq!(small.ncols(), 20);
         for j in 0..20 {
             let dot: f64 = small.column(j).dot(&vectors.column(j));
