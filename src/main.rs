@@ -3,7 +3,7 @@
 //! Exit codes: 0 success, 1 bad input or a failed job, 2 usage error.
 
 use clap::{Parser, Subcommand, ValueEnum};
-use coddyac::codec::{rate, BasisSize, Params, Quality, DEFAULT_EDGE_METRIC, MAX_EDGE_METRIC};
+use coddyac::codec::{rate, BasisSize, Params, Quality, DEFAULT_EDGE_FIT, DEFAULT_EDGE_METRIC, MAX_EDGE_METRIC};
 use coddyac::deblock::DeblockParams;
 use coddyac::gltf::{Document, ReadOptions};
 use coddyac::metrics::{StedContext, StedParams};
@@ -166,6 +166,12 @@ enum Command {
         /// Rate control tries W (default 4) after its search with the plain PCA; 0 turns that off.
         #[arg(long, value_parser = parse_weight, value_name = "W")]
         edge_metric: Option<f64>,
+        /// The feature vectors' fit: W > 0 moves them within each cluster's basis so that the
+        /// error along edges, relative to each edge's length (what STED sees), weighs W times
+        /// the vertices' own; 0 (the presets') for the paper's orthogonal projection. Rate
+        /// control fits every trial with W (default 10) for STED and bpfv targets; 0 turns it off.
+        #[arg(long, value_parser = parse_weight, value_name = "W")]
+        edge_fit: Option<f64>,
         /// Longest segment in frames.
         #[arg(long)]
         segment_frames: Option<usize>,
@@ -378,7 +384,7 @@ fn parse_bits(s: &str) -> std::result::Result<(u8, i8), String> {
     Ok(((q / 4) as u8, (q % 4) as i8))
 }
 
-/// `--edge-metric`: a weight in 0..=MAX_EDGE_METRIC.
+/// `--edge-metric` and `--edge-fit`: a weight in 0..=1000 (`MAX_EDGE_METRIC`, which `MAX_EDGE_FIT` equals).
 fn parse_weight(s: &str) -> std::result::Result<f64, String> {
     match s.trim().parse::<f64>() {
         Ok(w) if w.is_finite() && (0.0..=MAX_EDGE_METRIC).contains(&w) => Ok(w),
@@ -541,6 +547,7 @@ fn run(command: Command) -> Result<()> {
             rd_basis_steps,
             basis_sizes,
             edge_metric,
+            edge_fit,
             segment_frames,
             target_bpfv,
             target_sted,
@@ -580,6 +587,9 @@ fn run(command: Command) -> Result<()> {
             if let Some(x) = edge_metric {
                 params.edge_metric_weight = x;
             }
+            if let Some(x) = edge_fit {
+                params.edge_fit_weight = x;
+            }
             if let Some(x) = segment_frames {
                 params.segment_frames = x;
             }
@@ -601,6 +611,7 @@ fn run(command: Command) -> Result<()> {
                     base: params.clone(),
                     fixed_clusters: clusters.is_some(),
                     edge_metric: edge_metric.unwrap_or(DEFAULT_EDGE_METRIC),
+                    edge_fit: edge_fit.unwrap_or(DEFAULT_EDGE_FIT),
                     progress: None,
                 }),
             };

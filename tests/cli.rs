@@ -240,6 +240,7 @@ fn params_from_a_report_repeat_rate_controls_choice() {
     rich["rd_basis_steps"] = Value::from(true);
     rich["basis_size"] = serde_json::json!({"Lagrangian": 0.75});
     rich["edge_metric_weight"] = Value::from(2.5);
+    rich["edge_fit_weight"] = Value::from(7.5);
     std::fs::write(dir.path().join("rich.json"), rich.to_string()).unwrap();
     ok(dir.path(), &["encode", s, "-o", "rich.glb", "--params", "rich.json"]);
     let preset: Value = serde_json::from_str(&ok(dir.path(), &["encode", s, "-o", "x.glb", "--json"])).unwrap();
@@ -250,7 +251,7 @@ fn params_from_a_report_repeat_rate_controls_choice() {
     let (error, clusters, segment) = (rich["pca_error"].to_string(), rich["clusters"].to_string(), rich["segment_frames"].to_string());
     let (fb, bb) = ((num("feature_bits") + 0.5).to_string(), (num("basis_bits") + 0.25).to_string());
     let mut flags = vec!["encode", s, "-o", "flags.glb", "--error", &error, "--clusters", &clusters, "--segment-frames", &segment];
-    flags.extend(["--feature-bits", &fb, "--basis-bits", &bb, "--rd-basis-steps", "--basis-sizes", "equal-slope:0.75", "--edge-metric", "2.5"]);
+    flags.extend(["--feature-bits", &fb, "--basis-bits", &bb, "--rd-basis-steps", "--basis-sizes", "equal-slope:0.75", "--edge-metric", "2.5", "--edge-fit", "7.5"]);
     if rich["reorder_vertices"] == true {
         flags.push("--reorder");
     }
@@ -272,9 +273,20 @@ fn params_from_a_report_repeat_rate_controls_choice() {
     let metric: Value = serde_json::from_str(&ok(dir.path(), &["encode", s, "-o", "metric.glb", "--edge-metric", "4", "--json"])).unwrap();
     assert_eq!(metric["files"][0]["items"][0]["params"]["edge_metric_weight"], 4.0);
     assert!(bytes("plain.glb") != bytes("metric.glb"), "--edge-metric 4 gave the plain PCA's file");
+    // The feature fit, alike: the presets project, a weight fits, and the fit keeps the
+    // stream's layout (the same sections, the same basis bytes: only the feature vectors move).
+    assert!(preset["files"][0]["items"][0]["params"].get("edge_fit_weight").is_none(), "the presets project orthogonally");
+    let fit: Value = serde_json::from_str(&ok(dir.path(), &["encode", s, "-o", "fit.glb", "--edge-fit", "10", "--json"])).unwrap();
+    let plain_report: Value = serde_json::from_str(&ok(dir.path(), &["encode", s, "-o", "plain.glb", "--json"])).unwrap();
+    let (fi, pi) = (&fit["files"][0]["items"][0], &plain_report["files"][0]["items"][0]);
+    assert_eq!(fi["params"]["edge_fit_weight"], 10.0);
+    assert!(bytes("plain.glb") != bytes("fit.glb"), "--edge-fit 10 gave the orthogonal projection's file");
+    assert_eq!(fi["sections"]["basis"], pi["sections"]["basis"], "the fit moved the basis");
     for bad in ["=-1", "=nan", "=1e9", "=four"] {
-        let flag = format!("--edge-metric{bad}");
-        let err = fails(dir.path(), &["encode", s, "-o", "x.glb", &flag], 2);
-        assert!(err.contains("weight"), "{bad}: {err}");
+        for name in ["--edge-metric", "--edge-fit"] {
+            let flag = format!("{name}{bad}");
+            let err = fails(dir.path(), &["encode", s, "-o", "x.glb", &flag], 2);
+            assert!(err.contains("weight"), "{name}{bad}: {err}");
+        }
     }
 }

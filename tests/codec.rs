@@ -61,6 +61,26 @@ fn same_bytes_for_one_and_two_threads() {
         rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap().install(|| codec::encode(&a, &Params::default()).unwrap())
     };
     assert_eq!(run(1), run(2));
+    // The feature fit solves each cluster on its own, in a fixed order.
+    let fitted = Params { edge_fit_weight: 10.0, edge_metric_weight: 4.0, ..Params::default() };
+    let run = |n| rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap().install(|| codec::encode(&a, &fitted).unwrap());
+    assert_eq!(run(1), run(2));
+}
+
+#[test]
+fn the_edge_fit_lowers_sted_at_the_same_basis() {
+    // Encoder only: the same basis and the same section layout; the feature vectors move
+    // within the basis, which lowers STED (what the fit aims at) for a little more KG.
+    for name in samples::NAMES {
+        let a = sample(name);
+        let p = Params { pca_error: 0.05, feature_bits: 12, basis_bits: 12, signal_deblocking: false, ..Params::default() };
+        let plain = codec::encode_with_report(&a, &p).unwrap();
+        let fitted = codec::encode_with_report(&a, &Params { edge_fit_weight: 10.0, ..p.clone() }).unwrap();
+        assert_eq!(plain.report.sections.basis, fitted.report.sections.basis, "{name}: the fit moved the basis");
+        let sted = |bytes: &[u8]| metrics::sted(&a, &codec::decode(bytes).unwrap().animation, &Default::default()).unwrap().sted;
+        let (s0, s1) = (sted(&plain.bytes), sted(&fitted.bytes));
+        assert!(s1 < s0, "{name}: STED {s1} with the fit, {s0} without");
+    }
 }
 
 #[test]
@@ -125,6 +145,9 @@ fn bad_parameters_are_refused() {
         Params { feature_bits: 0, ..Params::default() },
         Params { pca_error: f64::NAN, ..Params::default() },
         Params { segment_frames: 0, ..Params::default() },
+        Params { edge_fit_weight: f64::NAN, ..Params::default() },
+        Params { edge_fit_weight: -1.0, ..Params::default() },
+        Params { edge_fit_weight: 1e9, ..Params::default() },
     ] {
         assert!(codec::encode(&a, &p).is_err());
     }

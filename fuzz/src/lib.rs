@@ -124,8 +124,11 @@ pub fn structured_input(data: &[u8]) -> (Animation, Params) {
     let triangles = (0..t).map(|_| [0; 3].map(|_: u32| u32::from(b.next()) % v as u32)).collect();
     let base: Vec<[f32; 3]> = (0..v).map(|_| [0; 3].map(|_: u8| b.next() as i8 as f32 / 8.0)).collect();
     let motion: Vec<[f32; 3]> = (0..v).map(|_| [0; 3].map(|_: u8| b.next() as i8 as f32 / 64.0)).collect();
-    // Read last, so the committed corpus keeps its meaning: the basis in the edge metric too.
-    let edge_metric_weight = if b.next() % 2 == 1 { codec::DEFAULT_EDGE_METRIC } else { 0.0 };
+    // Read last, so the committed corpus keeps its meaning: the basis in the edge metric and
+    // the feature vectors' fit to the edges too.
+    let last = b.next();
+    let edge_metric_weight = if last % 2 == 1 { codec::DEFAULT_EDGE_METRIC } else { 0.0 };
+    let edge_fit_weight = if (last >> 1) % 2 == 1 { codec::DEFAULT_EDGE_FIT } else { 0.0 };
     let mut positions = Vec::with_capacity(v * f * 3);
     for fr in 0..f {
         for i in 0..v {
@@ -143,7 +146,7 @@ pub fn structured_input(data: &[u8]) -> (Animation, Params) {
         source: Source::default(),
     };
     // A full basis: the error left is quantisation, which the bound below covers.
-    let params = Params { pca_error: 0.0, clusters, feature_bits, basis_bits: 12, segment_frames, max_basis: 3 * f, edge_metric_weight, ..Params::default() };
+    let params = Params { pca_error: 0.0, clusters, feature_bits, basis_bits: 12, segment_frames, max_basis: 3 * f, edge_metric_weight, edge_fit_weight, ..Params::default() };
     (anim, params)
 }
 

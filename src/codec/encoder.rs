@@ -6,6 +6,7 @@ use super::connectivity::{self, Predictor};
 use super::entropy::{RangeEncoder, Recording};
 use super::error::CodecError;
 use super::features::{self, FeatureModels, SegmentGeometry};
+use super::fit;
 use super::layout;
 use super::params::{BasisSize, Params};
 use super::pca::{self, decompose_with, Decomposition, EdgeMetric};
@@ -403,6 +404,27 @@ impl Analysis<'_, '_> {
             // then coded in order (not all of them held: they were the bases' size again at the
             // peak of a fine trial).
             let mut geometry = SegmentGeometry::new(&conn.predictors, labels, &bases, &steps, &p.parallelograms);
+            // The fit needs a cluster's feature vectors together: all of them, unquantised
+            // (V × N values, a fraction of the frames), instead of a block at a time.
+            let fitted = (params.edge_fit_weight > 0.0).then(|| {
+                let edges = cluster_edges(conn, labels, &self.members);
+                // One cluster at a time (the fit is parallel inside): two at once held two
+                // clusters' trajectory-space buffers, crane's rate control 62 → 72 MiB.
+                let per_cluster: Vec<Vec<f64>> = self
+                    .members
+                    .iter()
+                    .zip(&edges)
+                    .zip(&bases)
+                    .map(|((m, e), b)| fit::fit_features(p.cluster_rows(m, range.clone()), dim, e, b, params.edge_fit_weight))
+                    .collect();
+                let mut slot = vec![0usize; coded];
+                for m in &self.members {
+                    for (i, &kk) in m.iter().enumerate() {
+                        slot[kk] = i;
+                    }
+                }
+                (per_cluster, slot)
+            });
             for block in (0..coded).step_by(FEATURE_BLOCK) {
                 let targets: Vec<Vec<i32>> = (block..coded.min(block + FEATURE_BLOCK))
                     .into_par_iter()
@@ -411,11 +433,17 @@ impl Analysis<'_, '_> {
                             return Vec::new();
                         }
                         let b = &bases[labels[kk] as usize];
+                        let step = steps[labels[kk] as usize];
+                        if let Some((per_cluster, slot)) = &fitted {
+                            let nb = b.projector.nrows();
+                            let c = &per_cluster[labels[kk] as usize][slot[kk] * nb..(slot[kk] + 1) * nb];
+                            return c.iter().map(|&c| features::quantise(c / step)).collect();
+                        }
                         let t: Vec<f64> = range.clone().flat_map(|fr| anim.position(fr, source[kk])).map(|x| x as f64).collect();
                         (0..b.projector.nrows())
                             .map(|j| {
                                 let c: f64 = b.projector.row(j).iter().zip(t.iter().zip(&b.mean)).map(|(p, (x, m))| p * (x - m)).sum();
-                                features::quantise(c / steps[labels[kk] as usize])
+                                features::quantise(c / step)
                             })
                             .collect()
                     })
@@ -542,6 +570,9 @@ fn check_params(p: &Params) -> Result<(), CodecError> {
         if !(rho.is_finite() && rho >= 0.0) {
             return bad(format!("equal-slope basis sizes: ρ {rho} must be a finite number ≥ 0"));
         }
+    }
+    if !(p.edge_fit_weight.is_finite() && (0.0..=super::params::MAX_EDGE_FIT).contains(&p.edge_fit_weight)) {
+        return bad(format!("edge fit weight {} must be a number in 0..={}", p.edge_fit_weight, super::params::MAX_EDGE_FIT));
     }
     if p.segment_frames == 0 || p.segment_frames > super::MAX_SEGMENT_FRAMES as usize {
         return bad(format!("segment length {} must be in 1..={}", p.segment_frames, super::MAX_SEGMENT_FRAMES));

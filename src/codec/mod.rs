@@ -15,6 +15,7 @@ mod encoder;
 pub mod entropy;
 mod error;
 pub mod features;
+pub mod fit;
 pub mod layout;
 pub mod order;
 pub mod params;
@@ -25,7 +26,7 @@ pub mod stream;
 
 pub use encoder::{encode_recorded, prepare, Analysis, EncodeReport, Encoded, Prepared, SectionRecordings};
 pub use error::{CodecError, ErrorKind};
-pub use params::{BasisSize, Params, Quality, DEFAULT_EDGE_METRIC, MAX_EDGE_METRIC};
+pub use params::{BasisSize, Params, Quality, DEFAULT_EDGE_FIT, DEFAULT_EDGE_METRIC, MAX_EDGE_FIT, MAX_EDGE_METRIC};
 pub use signal::{DeblockMode, Signalling};
 
 use crate::animation::Animation;

@@ -50,6 +50,13 @@ pub struct Params {
     /// tries it (`RateOptions::edge_metric`), the presets do not.
     #[serde(skip_serializing_if = "is_zero_f64", default)]
     pub edge_metric_weight: f64,
+    /// The feature vectors' fit: 0 for the paper's orthogonal projection of each trajectory
+    /// onto its cluster's basis, λ > 0 to move them within the basis so that the truncation
+    /// error along the cluster's edges, relative to their lengths (what STED sees), weighs λ
+    /// times the vertices' own error (`codec::fit`). Encoder only; rate control uses it for
+    /// its STED and bpfv targets (`RateOptions::edge_fit`), the presets do not.
+    #[serde(skip_serializing_if = "is_zero_f64", default)]
+    pub edge_fit_weight: f64,
     /// Run the paper's deblocking on the encoder's own decoded frames and signal, per
     /// frame, where it lowers STED (the DBLK section).
     pub signal_deblocking: bool,
@@ -70,6 +77,16 @@ pub const MAX_EDGE_METRIC: f64 = 1000.0;
 /// spends more bytes for a lower STED, and its largest errors can be larger (0.25 against
 /// 0.17 on `tests/hostile_geometry.rs`'s degenerate grid).
 pub const DEFAULT_EDGE_METRIC: f64 = 4.0;
+
+/// The largest [`Params::edge_fit_weight`].
+pub const MAX_EDGE_FIT: f64 = 1000.0;
+
+/// The feature fit's weight that rate control uses by default (`RateOptions::edge_fit`). At
+/// crane's rate-controlled settings in the edge metric it gives the same bytes at a lower STED,
+/// worth 6% of the stream at equal STED beyond the metric's 4.5% (λ 30: 0.2% more, for more
+/// KG). The presets keep the orthogonal projection: the fit raises KG (there 0.108 → 0.111),
+/// which their users may read as the error.
+pub const DEFAULT_EDGE_FIT: f64 = 10.0;
 
 /// The rule for the basis size of each cluster. Encoder only: the stream carries every N_c.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -159,6 +176,7 @@ impl Default for Params {
             max_basis: 200,
             edge_adaptive_steps: true,
             edge_metric_weight: 0.0,
+            edge_fit_weight: 0.0,
             signal_deblocking: true,
             reorder_vertices: false,
         }

@@ -21,7 +21,7 @@
 //! default way ([`super::signal::default_mode`]), against the original.
 
 use super::encoder::{prepare, Analysis, Encoded, Prepared};
-use super::params::{DEFAULT_EDGE_METRIC, MAX_EDGE_METRIC};
+use super::params::{DEFAULT_EDGE_FIT, DEFAULT_EDGE_METRIC, MAX_EDGE_FIT, MAX_EDGE_METRIC};
 use super::{BasisSize, CodecError, Params};
 use crate::animation::Animation;
 use crate::deblock::DeblockParams;
@@ -70,6 +70,10 @@ pub struct RateOptions {
     /// The weight of the PCA's edge metric ([`Params::edge_metric_weight`]) that the search
     /// tries as its last shift; 0 for the plain PCA only. The base's own weight is not read.
     pub edge_metric: f64,
+    /// The feature fit's weight ([`Params::edge_fit_weight`]) of every trial when the target
+    /// is STED or bpfv; 0 for the orthogonal projection. The KG target never fits (the fit
+    /// trades the vertices' error for the edges'). The base's own weight is not read.
+    pub edge_fit: f64,
     /// Told after each trial (a progress display); the search does not depend on it.
     pub progress: Option<Progress>,
 }
@@ -105,6 +109,7 @@ impl RateOptions {
             base: Params::default(),
             fixed_clusters: false,
             edge_metric: DEFAULT_EDGE_METRIC,
+            edge_fit: DEFAULT_EDGE_FIT,
             progress: None,
         }
     }
@@ -328,8 +333,13 @@ pub fn search(anim: &Animation, options: &RateOptions) -> Result<RateOutcome, Ra
     if !(w.is_finite() && (0.0..=MAX_EDGE_METRIC).contains(&w)) {
         return Err(RateError::InvalidTarget(format!("edge metric weight {w} must be a number in 0..={MAX_EDGE_METRIC}")));
     }
-    // The shapes in the metric take the weight from the base (the others 0).
-    let options = &RateOptions { base: Params { edge_metric_weight: w, ..options.base.clone() }, ..options.clone() };
+    let fit = options.edge_fit;
+    if !(fit.is_finite() && (0.0..=MAX_EDGE_FIT).contains(&fit)) {
+        return Err(RateError::InvalidTarget(format!("edge fit weight {fit} must be a number in 0..={MAX_EDGE_FIT}")));
+    }
+    let fit = if matches!(options.target, Target::Kg(_)) { 0.0 } else { fit };
+    // The shapes in the metric take the weight from the base (the others 0); every trial the fit's.
+    let options = &RateOptions { base: Params { edge_metric_weight: w, edge_fit_weight: fit, ..options.base.clone() }, ..options.clone() };
     let prepared = prepare(anim)?;
     let context = StedContext::new(anim, &StedParams::default())?;
     let mut s = Search {

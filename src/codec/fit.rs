@@ -1,0 +1,350 @@
+//! Feature vectors fitted to the edges (encoder only: the decoder reconstructs A + Ê·c
+//! whatever chose c).
+//!
+//! The paper projects each trajectory orthogonally onto its cluster's basis, which makes each
+//! vertex's own error least. STED sees the change of each edge's length instead: to first
+//! order, the part of its two end points' error difference along the edge, relative to the
+//! edge's length. The truncation error is orthogonal to the basis, but its part along an edge
+//! is not, so moving neighbouring feature vectors within the basis cancels some of it. For one
+//! cluster this solves, for the moves δ_v of its feature vectors,
+//!
+//!   min  Σ_v |δ_v|² + (λ / w̄) Σ_e Σ_t w_et (u_et · (r_a(t) − r_b(t) − Ê_t(δ_a − δ_b)))²
+//!
+//! over the cluster's edges e = (a, b) and frames t, with r the orthogonal projection's
+//! residual, u_et the edge's unit direction in the original, w_et = 1 / l_et (STED weighs an
+//! edge's squared relative error by its length: 1 / l² gave crane −10% instead of −11%), w̄
+//! the mean weight and λ [`Params::edge_fit_weight`](super::Params::edge_fit_weight). A fixed
+//! number of conjugate-gradient steps from δ = 0, in a fixed order: the same bits on any
+//! machine and thread count.
+
+use super::basis::ClusterBasis;
+use rayon::prelude::*;
+
+/// Conjugate-gradient steps. On crane at its rate-controlled settings, in the edge metric: 5
+/// steps take 9.9% off the stream at the same STED, 10 take 10.7%, 20 and 40 take 11.0%.
+pub const FIT_ITERATIONS: usize = 10;
+
+/// The feature vectors (unquantised, n × N row-major) of a cluster's `rows` (its n
+/// trajectories, n × `dim` row-major) in `basis`, fitted to `edges` (pairs of row indices)
+/// with weight `weight` (λ ≥ 0). Weight 0 or no edges gives the orthogonal projections.
+///
+/// One cluster at a time, parallel inside: the trajectory-space buffers are frame-major
+/// (frame, vertex, coordinate), so that each frame's edges are summed on their own.
+pub fn fit_features(rows: Vec<f32>, dim: usize, edges: &[(u32, u32)], basis: &ClusterBasis, weight: f64) -> Vec<f64> {
+    let n = rows.len().checked_div(dim).unwrap_or(0);
+    let nb = basis.projector.nrows();
+    let mut coefficients = vec![0f64; n * nb];
+    if nb == 0 {
+        return coefficients;
+    }
+    // Each coefficient summed over d in order, as the encoder's own projection sums it (the
+    // same bits), but all N of a vertex side by side: the projector's columns are contiguous.
+    let projector = basis.projector.as_slice();
+    coefficients.par_chunks_mut(nb).zip(rows.par_chunks_exact(dim)).for_each(|(c, t)| {
+        for (d, (&x, m)) in t.iter().zip(&basis.mean).enumerate() {
+            let centred = x as f64 - m;
+            for (c, p) in c.iter_mut().zip(&projector[d * nb..(d + 1) * nb]) {
+                *c += p * centred;
+            }
+        }
+    });
+    let frames = dim / 3;
+    if weight == 0.0 || edges.is_empty() || frames == 0 {
+        return coefficients;
+    }
+    // The trajectories frame-major too: each frame's edges then read one small block.
+    let mut positions = vec![0f32; n * dim];
+    positions.par_chunks_mut(3 * n).enumerate().for_each(|(t, frame)| {
+        for (v, p) in frame.chunks_exact_mut(3).enumerate() {
+            p.copy_from_slice(&rows[v * dim + 3 * t..v * dim + 3 * t + 3]);
+        }
+    });
+    drop(rows);
+    let op = Operator { positions, dim, n, nb, edges, rows_of_basis: rows_of(basis, dim, nb), columns: basis.basis.as_slice(), mean: &basis.mean };
+    let mean_weight = op.mean_weight();
+    if !(mean_weight > 0.0 && mean_weight.is_finite()) {
+        return coefficients;
+    }
+    let scale = weight / mean_weight;
+    // The orthogonal projection's residuals r, frame-major. The trajectory-space buffers are
+    // f32 (their sums f64): two f64 ones took crane's rate control from 66 to 70 MiB.
+    let mut y = vec![0f32; n * dim];
+    op.to_trajectories(&coefficients, &mut y, true);
+    // A(x) = x + scale · Bᵀ W B x, b = scale · Bᵀ W r, in the coefficients (n × N); the edge
+    // term in trajectory space (Ê x, then back by Êᵀ).
+    let mut z = vec![0f32; n * dim];
+    let mut r = vec![0f64; n * nb];
+    op.edges_into(&y, &mut z);
+    op.to_coefficients(&z, &mut r);
+    r.iter_mut().for_each(|b| *b *= scale);
+    let mut x = vec![0f64; n * nb];
+    let mut p = r.clone();
+    let mut ap = vec![0f64; n * nb];
+    let mut rr = dot(&r, &r);
+    for _ in 0..FIT_ITERATIONS {
+        if !(rr > 0.0 && rr.is_finite()) {
+            break;
+        }
+        op.to_trajectories(&p, &mut y, false);
+        op.edges_into(&y, &mut z);
+        op.to_coefficients(&z, &mut ap);
+        for (a, &q) in ap.iter_mut().zip(&p) {
+            *a = q + scale * *a;
+        }
+        let pap = dot(&p, &ap);
+        if !(pap > 0.0 && pap.is_finite()) {
+            break;
+        }
+        let alpha = rr / pap;
+        for ((x, r), (&p, &a)) in x.iter_mut().zip(r.iter_mut()).zip(p.iter().zip(&ap)) {
+            *x += alpha * p;
+            *r -= alpha * a;
+        }
+        let next = dot(&r, &r);
+        let beta = next / rr;
+        rr = next;
+        for (p, &r) in p.iter_mut().zip(&r) {
+            *p = r + beta * *p;
+        }
+    }
+    for (c, d) in coefficients.iter_mut().zip(&x) {
+        *c += d;
+    }
+    coefficients
+}
+
+/// The basis as rows (D × N row-major): sample d of every vector together.
+fn rows_of(basis: &ClusterBasis, dim: usize, nb: usize) -> Vec<f64> {
+    let columns = basis.basis.as_slice();
+    (0..dim).flat_map(|d| (0..nb).map(move |j| columns[j * dim + d])).collect()
+}
+
+/// Bᵀ W B and the projections between coefficients and trajectory space, for one cluster.
+struct Operator<'a> {
+    /// The original trajectories, frame-major (frame, vertex, coordinate).
+    positions: Vec<f32>,
+    dim: usize,
+    n: usize,
+    nb: usize,
+    edges: &'a [(u32, u32)],
+    rows_of_basis: Vec<f64>,
+    /// The basis vectors (D × N column-major, as `ClusterBasis::basis`).
+    columns: &'a [f64],
+    mean: &'a [f64],
+}
+
+impl Operator<'_> {
+    #[inline]
+    fn basis_row(&self, d: usize) -> &[f64] {
+        &self.rows_of_basis[d * self.nb..(d + 1) * self.nb]
+    }
+
+    /// The edge vector d = p_a(t) − p_b(t) in the original and its squared length.
+    #[inline]
+    fn vector(&self, a: usize, b: usize, t: usize) -> ([f64; 3], f64) {
+        let frame = &self.positions[3 * t * self.n..];
+        let (pa, pb) = (&frame[3 * a..], &frame[3 * b..]);
+        let d = [pa[0] as f64 - pb[0] as f64, pa[1] as f64 - pb[1] as f64, pa[2] as f64 - pb[2] as f64];
+        (d, d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    }
+
+    /// w̄: the mean of 1 / l_et over edges and frames (0 for an edge of no length).
+    fn mean_weight(&self) -> f64 {
+        let frames = self.dim / 3;
+        let per_frame: Vec<f64> = (0..frames)
+            .into_par_iter()
+            .map(|t| {
+                let mut sum = 0f64;
+                for &(a, b) in self.edges {
+                    let (_, l2) = self.vector(a as usize, b as usize, t);
+                    if l2 > 0.0 {
+                        sum += 1.0 / l2.sqrt();
+                    }
+                }
+                sum
+            })
+            .collect();
+        per_frame.iter().sum::<f64>() / (self.edges.len() * frames) as f64
+    }
+
+    /// z = Bᵀ W B y in trajectory space (both frame-major): for each frame and edge, the
+    /// along-edge part of y_a − y_b, weighted by 1 / l, back onto both ends along the edge:
+    /// (d·Δy) d / l³.
+    fn edges_into(&self, y: &[f32], z: &mut [f32]) {
+        let n = self.n;
+        z.par_chunks_mut(3 * n).zip(y.par_chunks(3 * n)).enumerate().for_each(|(t, (zf, yf))| {
+            zf.iter_mut().for_each(|v| *v = 0.0);
+            for &(a, b) in self.edges {
+                let (a, b) = (a as usize, b as usize);
+                let (d, l2) = self.vector(a, b, t);
+                if l2 <= 0.0 {
+                    continue;
+                }
+                let dy = |k: usize| yf[3 * a + k] as f64 - yf[3 * b + k] as f64;
+                let g = (d[0] * dy(0) + d[1] * dy(1) + d[2] * dy(2)) / (l2 * l2.sqrt());
+                for k in 0..3 {
+                    zf[3 * a + k] += (g * d[k]) as f32;
+                    zf[3 * b + k] -= (g * d[k]) as f32;
+                }
+            }
+        });
+    }
+
+    /// y_v = Ê x_v for every vertex (x: n × N; y frame-major), or with `residual` the
+    /// residual p_v − A − Ê x_v. A few frames per task: for each vertex, its N coefficients
+    /// times the basis columns' samples of those frames (contiguous).
+    fn to_trajectories(&self, x: &[f64], y: &mut [f32], residual: bool) {
+        const FRAMES: usize = 8;
+        let (n, nb, dim) = (self.n, self.nb, self.dim);
+        y.par_chunks_mut(3 * n * FRAMES).enumerate().for_each(|(chunk, out)| {
+            let first = 3 * chunk * FRAMES;
+            let dims = out.len() / n;
+            let mut sums = [0f64; 3 * FRAMES];
+            for v in 0..n {
+                let s = &mut sums[..dims];
+                s.iter_mut().for_each(|s| *s = 0.0);
+                for (j, &c) in x[v * nb..(v + 1) * nb].iter().enumerate() {
+                    for (s, e) in s.iter_mut().zip(&self.columns[j * dim + first..j * dim + first + dims]) {
+                        *s += c * e;
+                    }
+                }
+                for (dd, &s) in s.iter().enumerate() {
+                    let i = ((dd / 3) * n + v) * 3 + dd % 3;
+                    out[i] = if residual { self.positions[chunk * 3 * n * FRAMES + i] as f64 - self.mean[first + dd] - s } else { s } as f32;
+                }
+            }
+        });
+    }
+
+    /// x_v = Êᵀ z_v for every vertex (z frame-major), summed over frames in order; a block of
+    /// vertices at a time, so that each frame's part of z is read in one run.
+    fn to_coefficients(&self, z: &[f32], x: &mut [f64]) {
+        const BLOCK: usize = 32;
+        let (n, nb) = (self.n, self.nb);
+        x.par_chunks_mut(BLOCK * nb).enumerate().for_each(|(block, out)| {
+            out.iter_mut().for_each(|c| *c = 0.0);
+            let first = block * BLOCK;
+            for d in 0..self.dim {
+                let (t, k) = (d / 3, d % 3);
+                let e = self.basis_row(d);
+                for (i, c) in out.chunks_exact_mut(nb).enumerate() {
+                    let zv = z[(t * n + first + i) * 3 + k] as f64;
+                    for (c, e) in c.iter_mut().zip(e) {
+                        *c += e * zv;
+                    }
+                }
+            }
+        });
+    }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::DMatrix;
+
+    /// An orthonormal basis (D × N) from a fixed pseudo-random matrix, with its projector.
+    fn basis(dim: usize, nb: usize, seed: u64) -> ClusterBasis {
+        let mut s = seed;
+        let mut next = move || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((s >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        };
+        let m = DMatrix::from_fn(dim, nb, |_, _| next());
+        let q = m.qr().q();
+        let basis = q.columns(0, nb).into_owned();
+        let projector = basis.transpose();
+        ClusterBasis { mean: vec![0.0; dim], basis, projector }
+    }
+
+    /// A strip of 2 × `len` vertices (triangles between the rows) moving over `frames` frames,
+    /// with a wobble that no 2-vector basis holds.
+    fn strip(len: usize, frames: usize) -> (Vec<f32>, Vec<(u32, u32)>) {
+        let dim = 3 * frames;
+        let mut rows = vec![0f32; 2 * len * dim];
+        for v in 0..2 * len {
+            let (i, side) = ((v / 2) as f32, (v % 2) as f32);
+            for t in 0..frames {
+                let phase = t as f32 * 0.3;
+                let p = [i + 0.1 * (phase + i).sin(), side + 0.05 * (2.0 * phase * (1.0 + side)).cos(), 0.2 * (i * 0.7 + phase).sin() * side];
+                rows[v * dim + 3 * t..v * dim + 3 * t + 3].copy_from_slice(&p);
+            }
+        }
+        let mut edges = Vec::new();
+        for i in 0..len as u32 {
+            edges.push((2 * i, 2 * i + 1));
+            if i + 1 < len as u32 {
+                edges.extend([(2 * i, 2 * i + 2), (2 * i + 1, 2 * i + 3), (2 * i + 1, 2 * i + 2)]);
+            }
+        }
+        (rows, edges)
+    }
+
+    /// Σ w (u · (error_a − error_b))² over edges and frames, and Σ |error|², of coefficients c.
+    fn errors(rows: &[f32], dim: usize, edges: &[(u32, u32)], b: &ClusterBasis, c: &[f64]) -> (f64, f64) {
+        let nb = b.projector.nrows();
+        let n = rows.len() / dim;
+        let mut err = vec![0f64; n * dim];
+        for v in 0..n {
+            for d in 0..dim {
+                let rec: f64 = (0..nb).map(|j| c[v * nb + j] * b.basis[(d, j)]).sum::<f64>() + b.mean[d];
+                err[v * dim + d] = rec - rows[v * dim + d] as f64;
+            }
+        }
+        let mut along = 0.0;
+        for &(a, bb) in edges {
+            for t in 0..dim / 3 {
+                let (pa, pb) = (&rows[a as usize * dim + 3 * t..], &rows[bb as usize * dim + 3 * t..]);
+                let d: Vec<f64> = (0..3).map(|k| pa[k] as f64 - pb[k] as f64).collect();
+                let l2: f64 = d.iter().map(|x| x * x).sum();
+                let s: f64 = (0..3).map(|k| d[k] * (err[a as usize * dim + 3 * t + k] - err[bb as usize * dim + 3 * t + k])).sum();
+                along += s * s / (l2 * l2.sqrt());
+            }
+        }
+        (along, err.iter().map(|x| x * x).sum())
+    }
+
+    #[test]
+    fn the_fit_lowers_the_along_edge_error_for_a_little_vertex_error() {
+        let frames = 12;
+        let dim = 3 * frames;
+        let (rows, edges) = strip(10, frames);
+        let b = basis(dim, 4, 7);
+        let plain = fit_features(rows.clone(), dim, &edges, &b, 0.0);
+        let fitted = fit_features(rows.clone(), dim, &edges, &b, 10.0);
+        let (along0, vertex0) = errors(&rows, dim, &edges, &b, &plain);
+        let (along1, vertex1) = errors(&rows, dim, &edges, &b, &fitted);
+        assert!(along1 < 0.9 * along0, "along-edge error {along1} against {along0}");
+        // The orthogonal projection is the least vertex error: the fit pays some.
+        assert!(vertex1 >= vertex0 && vertex1 < 1.5 * vertex0, "vertex error {vertex1} against {vertex0}");
+        // A heavier weight goes further along the edges.
+        let (along2, _) = errors(&rows, dim, &edges, &b, &fit_features(rows.clone(), dim, &edges, &b, 100.0));
+        assert!(along2 < along1, "{along2} against {along1}");
+    }
+
+    #[test]
+    fn no_weight_or_no_edges_gives_the_orthogonal_projection() {
+        let frames = 8;
+        let dim = 3 * frames;
+        let (rows, edges) = strip(6, frames);
+        let b = basis(dim, 3, 3);
+        let plain = fit_features(rows.clone(), dim, &edges, &b, 0.0);
+        assert_eq!(fit_features(rows.clone(), dim, &[], &b, 10.0), plain);
+        for v in 0..rows.len() / dim {
+            for j in 0..3 {
+                let c: f64 = (0..dim).map(|d| b.projector[(j, d)] * rows[v * dim + d] as f64).sum();
+                assert_eq!(plain[v * 3 + j].to_bits(), c.to_bits());
+            }
+        }
+        // Degenerate input: edges of no length, an empty basis, no rows.
+        let still = vec![1f32; 2 * dim];
+        assert_eq!(fit_features(still.clone(), dim, &[(0, 1)], &b, 10.0), fit_features(still.clone(), dim, &[(0, 1)], &b, 0.0));
+        let empty = ClusterBasis { mean: vec![0.0; dim], basis: DMatrix::zeros(dim, 0), projector: DMatrix::zeros(0, dim) };
+        assert!(fit_features(rows.clone(), dim, &edges, &empty, 10.0).is_empty());
+        assert!(fit_features(Vec::new(), dim, &[], &b, 10.0).is_empty());
+    }
+}
