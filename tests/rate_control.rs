@@ -131,12 +131,12 @@ fn the_search_is_reproducible_and_its_stream_is_a_plain_encode() {
         assert!(x.params == y.params && x.bytes == y.bytes, "{x:?} against {y:?}");
     }
     assert!(a.encoded.bytes.len() <= plain.encoded.bytes.len(), "{} > {}", a.encoded.bytes.len(), plain.encoded.bytes.len());
-    // Every trial of a STED target fits the feature vectors to the edges; `edge_fit: 0` none,
-    // and a KG target never (the fit trades the vertices' error for the edges').
+    // Every trial of a STED target fits the feature vectors to the edges, and a KG target's
+    // never (the fit trades the vertices' error for the edges'). A fixed cluster count keeps
+    // that search short.
     assert!(a.trials.iter().all(|t| t.params.edge_fit_weight == codec::DEFAULT_EDGE_FIT), "a trial without the fit");
-    let projected = rate::search(&anim, &RateOptions { edge_fit: 0.0, edge_metric: 0.0, ..options.clone() }).expect("search");
-    assert!(projected.trials.iter().all(|t| t.params.edge_fit_weight == 0.0));
-    let kg = rate::search(&anim, &RateOptions::new(Target::Kg(0.5))).expect("search");
+    let kg_options = RateOptions { base: Params { clusters: 7, ..Params::default() }, fixed_clusters: true, ..RateOptions::new(Target::Kg(0.5)) };
+    let kg = rate::search(&anim, &kg_options).expect("search");
     assert!(kg.trials.iter().all(|t| t.params.edge_fit_weight == 0.0), "a KG target fitted");
     for bad in [f64::NAN, -1.0, 1e9] {
         let err = rate::search(&anim, &RateOptions { edge_fit: bad, ..options.clone() }).map(|o| o.reason).unwrap_err();

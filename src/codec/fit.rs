@@ -34,8 +34,8 @@ pub fn fit_features(rows: Vec<f32>, dim: usize, edges: &[(u32, u32)], basis: &Cl
     let n = rows.len().checked_div(dim).unwrap_or(0);
     let nb = basis.projector.nrows();
     let mut coefficients = vec![0f64; n * nb];
-    if nb == 0 {
-        return coefficients;
+    if nb == 0 || n == 0 {
+        return coefficients; // n is 0 for dim 0 too, which chunks of dim could not take
     }
     // Each coefficient summed over d in order, as the encoder's own projection sums it (the
     // same bits), but all N of a vertex side by side: the projector's columns are contiguous.
@@ -67,7 +67,8 @@ pub fn fit_features(rows: Vec<f32>, dim: usize, edges: &[(u32, u32)], basis: &Cl
     }
     let scale = weight / mean_weight;
     // The orthogonal projection's residuals r, frame-major. The trajectory-space buffers are
-    // f32 (their sums f64): two f64 ones took crane's rate control from 66 to 70 MiB.
+    // f32, their sums f64: with f64 buffers (and stored per-edge factors) crane's rate control
+    // peaked at 70 MiB, with these at 64.
     let mut y = vec![0f32; n * dim];
     op.to_trajectories(&coefficients, &mut y, true);
     // A(x) = x + scale · Bᵀ W B x, b = scale · Bᵀ W r, in the coefficients (n × N); the edge
@@ -346,5 +347,6 @@ mod tests {
         let empty = ClusterBasis { mean: vec![0.0; dim], basis: DMatrix::zeros(dim, 0), projector: DMatrix::zeros(0, dim) };
         assert!(fit_features(rows.clone(), dim, &edges, &empty, 10.0).is_empty());
         assert!(fit_features(Vec::new(), dim, &[], &b, 10.0).is_empty());
+        assert!(fit_features(Vec::new(), 0, &[], &b, 10.0).is_empty());
     }
 }
