@@ -8,7 +8,7 @@ use super::error::CodecError;
 use super::features::{self, FeatureModels, SegmentGeometry};
 use super::fit;
 use super::layout;
-use super::params::{BasisSize, Params};
+use super::params::{check_weight, BasisSize, Params};
 use super::pca::{self, decompose_with, Decomposition, EdgeMetric};
 use super::stream::{put_f32, put_u32, tag, StreamWriter};
 use super::{segments, Header, SectionSizes};
@@ -417,13 +417,7 @@ impl Analysis<'_, '_> {
                     .zip(&bases)
                     .map(|((m, e), b)| fit::fit_features(p.cluster_rows(m, range.clone()), dim, e, b, params.edge_fit_weight))
                     .collect();
-                let mut slot = vec![0usize; coded];
-                for m in &self.members {
-                    for (i, &kk) in m.iter().enumerate() {
-                        slot[kk] = i;
-                    }
-                }
-                (per_cluster, slot)
+                (per_cluster, member_slots(&self.members, coded))
             });
             for block in (0..coded).step_by(FEATURE_BLOCK) {
                 let targets: Vec<Vec<i32>> = (block..coded.min(block + FEATURE_BLOCK))
@@ -436,7 +430,8 @@ impl Analysis<'_, '_> {
                         let step = steps[labels[kk] as usize];
                         if let Some((per_cluster, slot)) = &fitted {
                             let nb = b.projector.nrows();
-                            let c = &per_cluster[labels[kk] as usize][slot[kk] * nb..(slot[kk] + 1) * nb];
+                            let i = slot[kk] as usize;
+                            let c = &per_cluster[labels[kk] as usize][i * nb..(i + 1) * nb];
                             return c.iter().map(|&c| features::quantise(c / step)).collect();
                         }
                         let t: Vec<f64> = range.clone().flat_map(|fr| anim.position(fr, source[kk])).map(|x| x as f64).collect();
@@ -563,32 +558,34 @@ fn check_params(p: &Params) -> Result<(), CodecError> {
             p.feature_step_bits()
         ));
     }
-    if !(p.edge_metric_weight.is_finite() && (0.0..=super::params::MAX_EDGE_METRIC).contains(&p.edge_metric_weight)) {
-        return bad(format!("edge metric weight {} must be a number in 0..={}", p.edge_metric_weight, super::params::MAX_EDGE_METRIC));
-    }
+    check_weight("edge metric", p.edge_metric_weight, super::params::MAX_EDGE_METRIC).or_else(bad)?;
     if let BasisSize::Lagrangian(rho) = p.basis_size {
         if !(rho.is_finite() && rho >= 0.0) {
             return bad(format!("equal-slope basis sizes: ρ {rho} must be a finite number ≥ 0"));
         }
     }
-    if !(p.edge_fit_weight.is_finite() && (0.0..=super::params::MAX_EDGE_FIT).contains(&p.edge_fit_weight)) {
-        return bad(format!("edge fit weight {} must be a number in 0..={}", p.edge_fit_weight, super::params::MAX_EDGE_FIT));
-    }
+    check_weight("edge fit", p.edge_fit_weight, super::params::MAX_EDGE_FIT).or_else(bad)?;
     if p.segment_frames == 0 || p.segment_frames > super::MAX_SEGMENT_FRAMES as usize {
         return bad(format!("segment length {} must be in 1..={}", p.segment_frames, super::MAX_SEGMENT_FRAMES));
     }
     Ok(())
 }
 
+/// Each coded vertex's index in its cluster's `members` (u32::MAX for vertices in none: copies).
+fn member_slots(members: &[Vec<usize>], coded: usize) -> Vec<u32> {
+    let mut slot = vec![u32::MAX; coded];
+    for m in members {
+        for (i, &v) in m.iter().enumerate() {
+            slot[v] = i as u32;
+        }
+    }
+    slot
+}
+
 /// Each cluster's edges between two of its members (as indices into `members[c]`; copies
 /// stand for their roots), each once, sorted.
 fn cluster_edges(conn: &connectivity::Connectivity, labels: &[u32], members: &[Vec<usize>]) -> Vec<Vec<(u32, u32)>> {
-    let mut position = vec![u32::MAX; labels.len()];
-    for m in members {
-        for (i, &v) in m.iter().enumerate() {
-            position[v] = i as u32;
-        }
-    }
+    let position = member_slots(members, labels.len());
     let mut out = vec![Vec::new(); members.len()];
     for t in &conn.triangles {
         for e in 0..3 {

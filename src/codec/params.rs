@@ -113,6 +113,16 @@ fn is_zero(x: &i8) -> bool {
     *x == 0
 }
 
+/// The check of an edge weight ([`Params::edge_metric_weight`], [`Params::edge_fit_weight`] and
+/// rate control's own): a number in 0..=`max`; the message names it by `what`.
+pub(crate) fn check_weight(what: &str, w: f64, max: f64) -> Result<(), String> {
+    if w.is_finite() && (0.0..=max).contains(&w) {
+        Ok(())
+    } else {
+        Err(format!("{what} weight {w} must be a number in 0..={max}"))
+    }
+}
+
 fn is_zero_f64(x: &f64) -> bool {
     *x == 0.0
 }

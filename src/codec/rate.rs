@@ -21,7 +21,7 @@
 //! default way ([`super::signal::default_mode`]), against the original.
 
 use super::encoder::{prepare, Analysis, Encoded, Prepared};
-use super::params::{DEFAULT_EDGE_FIT, DEFAULT_EDGE_METRIC, MAX_EDGE_FIT, MAX_EDGE_METRIC};
+use super::params::{check_weight, DEFAULT_EDGE_FIT, DEFAULT_EDGE_METRIC, MAX_EDGE_FIT, MAX_EDGE_METRIC};
 use super::{BasisSize, CodecError, Params};
 use crate::animation::Animation;
 use crate::deblock::DeblockParams;
@@ -329,14 +329,9 @@ pub fn search(anim: &Animation, options: &RateOptions) -> Result<RateOutcome, Ra
             return Err(RateError::InvalidTarget(format!("KG bound {m} must be a finite number > 0")));
         }
     }
-    let w = options.edge_metric;
-    if !(w.is_finite() && (0.0..=MAX_EDGE_METRIC).contains(&w)) {
-        return Err(RateError::InvalidTarget(format!("edge metric weight {w} must be a number in 0..={MAX_EDGE_METRIC}")));
-    }
-    let fit = options.edge_fit;
-    if !(fit.is_finite() && (0.0..=MAX_EDGE_FIT).contains(&fit)) {
-        return Err(RateError::InvalidTarget(format!("edge fit weight {fit} must be a number in 0..={MAX_EDGE_FIT}")));
-    }
+    let (w, fit) = (options.edge_metric, options.edge_fit);
+    check_weight("edge metric", w, MAX_EDGE_METRIC).map_err(RateError::InvalidTarget)?;
+    check_weight("edge fit", fit, MAX_EDGE_FIT).map_err(RateError::InvalidTarget)?;
     let fit = if matches!(options.target, Target::Kg(_)) { 0.0 } else { fit };
     // The shapes in the metric take the weight from the base (the others 0); every trial the fit's.
     let options = &RateOptions { base: Params { edge_metric_weight: w, edge_fit_weight: fit, ..options.base.clone() }, ..options.clone() };
