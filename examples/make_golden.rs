@@ -1,5 +1,6 @@
 //! Writes the golden stream of the current format version (run once per version, when it is
-//! frozen: 1.0 at fc38bb4, 1.1 with lag prediction of the basis):
+//! frozen: 1.0 at fc38bb4, 1.1 with lag prediction of the basis, 1.2 with the mixed feature
+//! prediction):
 //! `cargo run --release --example make_golden`. The test `golden` decodes each version's.
 use coddyac::codec::{self, stream, Params};
 

@@ -209,7 +209,7 @@ pub fn decode_parts(bytes: &[u8], limits: &Limits) -> Result<(Parts, DecodeTimes
     let mut basis_dec = RangeDecoder::new(basis_section.payload);
     let mut basis_models = BasisModels::for_minor(minor);
     let mut feature_dec = RangeDecoder::new(feature_section.payload);
-    let mut feature_models = FeatureModels::default();
+    let mut feature_models = FeatureModels::for_minor(minor);
     let step = header.feature_step as f64;
     let steps = super::cluster_steps(step, &exponents);
     // Straight into the input layout: coded root vertex → the input vertices it stands for.
@@ -269,6 +269,7 @@ pub fn decode_parts(bytes: &[u8], limits: &Limits) -> Result<(Parts, DecodeTimes
         let bases = next_bases.take().ok_or_else(|| CodecError::corrupt("BASE", basis_section.offset, "bases missing"))??;
         let decode_features = || {
             let mut geometry = SegmentGeometry::new(&conn.predictors, &labels, &bases, &steps, &parallelograms);
+            geometry.decode_mixing(&mut feature_dec, &mut feature_models);
             for kk in 0..coded {
                 geometry.decode_vertex(&mut feature_dec, &mut feature_models, kk).ok_or_else(|| {
                     CodecError::corrupt("FEAT", feature_section.offset + feature_dec.position(), format!("vertex {kk}: bad feature residual"))

@@ -444,9 +444,10 @@ impl Analysis<'_, '_> {
                     })
                     .collect();
                 for (kk, t) in (block..).zip(targets) {
-                    geometry.encode_vertex(&mut feature_enc, &mut feature_models, kk, t);
+                    geometry.record_vertex(kk, t, &feature_models);
                 }
             }
+            geometry.encode_recorded(&mut feature_enc, &mut feature_models);
         }
         let (basis_bytes, basis_recording) = basis_enc.finish_recorded();
         let (feature_bytes, feature_recording) = feature_enc.finish_recorded();

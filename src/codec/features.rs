@@ -4,9 +4,10 @@
 //! Feature vectors are quantised with one step δ and predicted by the parallelogram rule
 //! (equation 2) when the gate triangle's three vertices share the vertex's cluster; the
 //! prediction is exact in the integer domain, so quantisation is closed-loop by
-//! construction. Where the neighbours lie in other clusters, their decoded trajectories
-//! are combined by the same rule and projected into this cluster's basis; with no
-//! neighbour the prediction is zero.
+//! construction. Since bitstream 1.2 a cluster may predict halfway between that and the mean
+//! of the near vertices (a flag per cluster and segment). Where the neighbours lie in other
+//! clusters, their decoded trajectories are combined by the same rule and projected into this
+//! cluster's basis; with no neighbour the prediction is zero.
 
 use super::basis::ClusterBasis;
 use super::connectivity::Predictor;
@@ -113,18 +114,26 @@ const CONTEXTS: usize = 3;
 const COEFFICIENT_BUCKETS: usize = 16;
 
 
-/// Adaptive models for the feature residuals: by predictor kind and coefficient index.
+/// Adaptive models for the feature residuals: by predictor kind and coefficient index. They
+/// carry the stream's minor version, which picks the prediction (1.2 mixes in the neighbours).
 pub struct FeatureModels {
     models: Vec<IntModel>,
+    /// 1.2: each cluster's choice of the mixed prediction, at the start of each segment.
+    mixing: BitModel,
+    minor: u8,
 }
 
 impl Default for FeatureModels {
     fn default() -> Self {
-        FeatureModels { models: (0..CONTEXTS * COEFFICIENT_BUCKETS).map(|_| IntModel::new()).collect() }
+        FeatureModels::for_minor(super::stream::VERSION_MINOR)
     }
 }
 
 impl FeatureModels {
+    pub fn for_minor(minor: u8) -> Self {
+        FeatureModels { models: (0..CONTEXTS * COEFFICIENT_BUCKETS).map(|_| IntModel::new()).collect(), mixing: BitModel::default(), minor }
+    }
+
     fn get(&mut self, ctx: usize, j: usize) -> &mut IntModel {
         &mut self.models[ctx * COEFFICIENT_BUCKETS + j.min(COEFFICIENT_BUCKETS - 1)]
     }
@@ -141,6 +150,10 @@ pub struct SegmentGeometry<'a> {
     pub parallelograms: &'a [Vec<[u32; 3]>],
     /// Quantised feature vector of each coded vertex (empty for copies).
     pub features: Vec<Vec<i32>>,
+    /// 1.2: the clusters whose prediction inside the cluster mixes in the neighbours' mean.
+    mixed: Vec<bool>,
+    /// The encoder's estimate of each cluster's residual bits, plain and mixed.
+    costs: Vec<[u64; 2]>,
 }
 
 impl<'a> SegmentGeometry<'a> {
@@ -151,7 +164,16 @@ impl<'a> SegmentGeometry<'a> {
         steps: &'a [f64],
         parallelograms: &'a [Vec<[u32; 3]>],
     ) -> Self {
-        SegmentGeometry { predictors, labels, bases, steps, parallelograms, features: vec![Vec::new(); predictors.len()] }
+        SegmentGeometry {
+            predictors,
+            labels,
+            bases,
+            steps,
+            parallelograms,
+            features: vec![Vec::new(); predictors.len()],
+            mixed: vec![false; bases.len()],
+            costs: vec![[0; 2]; bases.len()],
+        }
     }
 
     /// Decoded trajectory of an already coded vertex.
@@ -183,49 +205,117 @@ impl<'a> SegmentGeometry<'a> {
             .collect()
     }
 
-    /// Prediction context and predicted quantised feature vector of vertex `v`.
+    /// Prediction context and predicted quantised feature vector of vertex `v`, with its cluster's
+    /// mixing choice.
     fn predict(&self, v: usize) -> (usize, Vec<i32>) {
+        let (ctx, plain, mixed) = self.predictions(v, self.mixed[self.labels[v] as usize]);
+        (ctx, mixed.unwrap_or(plain))
+    }
+
+    /// The prediction of vertex `v`, and with `mix` also the mixed one where it applies
+    /// (1.2): halfway between the parallelograms' average and the mean of their near vertices
+    /// (each once). The parallelogram extrapolates, the mean smooths; on scanned meshes their
+    /// errors partly cancel (crane's features −3%), on smooth regular ones the parallelogram
+    /// is near exact (the samples' features +40–70% mixed), hence a choice per cluster.
+    fn predictions(&self, v: usize, mix: bool) -> (usize, Vec<i32>, Option<Vec<i32>>) {
         let c = self.labels[v];
         let n = self.bases[c as usize].basis.ncols();
         let same = |u: u32| self.labels[root(self.predictors, u as usize)] == c;
         let q = |u: u32| &self.features[root(self.predictors, u as usize)];
         // Every parallelogram inside the cluster, averaged (rounded in integers, so both
         // sides agree exactly): several predictions cancel part of each other's error.
-        let inside: Vec<&[u32; 3]> = self.parallelograms[v].iter().filter(|t| t.iter().all(|&u| same(u))).collect();
+        let inside = self.inside(v);
         if !inside.is_empty() {
             let count = inside.len() as i64;
-            let p = (0..n)
+            let clamp = |x: i64| x.clamp(i32::MIN as i64, i32::MAX as i64) as i32;
+            let averages: Vec<i64> = (0..n)
                 .map(|j| {
                     let sum: i64 = inside.iter().map(|t| q(t[0])[j] as i64 + q(t[1])[j] as i64 - q(t[2])[j] as i64).sum();
-                    (2 * sum + count).div_euclid(2 * count).clamp(i32::MIN as i64, i32::MAX as i64) as i32
+                    (2 * sum + count).div_euclid(2 * count)
                 })
                 .collect();
-            return (0, p);
+            let mixed = mix.then(|| {
+                let mut near: Vec<u32> = inside.iter().flat_map(|t| [t[0], t[1]]).collect();
+                near.sort_unstable();
+                near.dedup();
+                let m = near.len() as i64;
+                averages
+                    .iter()
+                    .enumerate()
+                    .map(|(j, &average)| {
+                        let sum: i64 = near.iter().map(|&u| q(u)[j] as i64).sum();
+                        clamp((average + (2 * sum + m).div_euclid(2 * m) + 1).div_euclid(2))
+                    })
+                    .collect()
+            });
+            return (0, averages.into_iter().map(clamp).collect(), mixed);
         }
         match self.predictors[v] {
             Predictor::Parallelogram { left, right, base } => {
                 if let Some(&u) = [left, right].iter().find(|&&u| same(u)) {
-                    return (1, q(u).clone());
+                    return (1, q(u).clone(), None);
                 }
                 let (l, r, b) = (self.trajectory(left as usize), self.trajectory(right as usize), self.trajectory(base as usize));
                 let t: Vec<f64> = l.iter().zip(&r).zip(&b).map(|((x, y), z)| x + y - z).collect();
-                (1, self.project(c as usize, &t))
+                (1, self.project(c as usize, &t), None)
             }
-            Predictor::Neighbour(u) if same(u) => (1, q(u).clone()),
-            Predictor::Neighbour(u) => (1, self.project(c as usize, &self.trajectory(u as usize))),
-            _ => (2, vec![0; n]),
+            Predictor::Neighbour(u) if same(u) => (1, q(u).clone(), None),
+            Predictor::Neighbour(u) => (1, self.project(c as usize, &self.trajectory(u as usize)), None),
+            _ => (2, vec![0; n], None),
         }
     }
 
-    pub fn encode_vertex(&mut self, enc: &mut RangeEncoder, models: &mut FeatureModels, v: usize, features: Vec<i32>) {
+    /// The parallelograms of `v` whose three vertices share its cluster.
+    fn inside(&self, v: usize) -> Vec<&[u32; 3]> {
+        let c = self.labels[v];
+        self.parallelograms[v].iter().filter(|t| t.iter().all(|&u| self.labels[root(self.predictors, u as usize)] == c)).collect()
+    }
+
+    /// The encoder's first pass, vertex by vertex in stream order: holds `features` and, where
+    /// `models` are of 1.2 or later, adds its residuals' estimated bits, plain and mixed, to its
+    /// cluster's.
+    pub fn record_vertex(&mut self, v: usize, features: Vec<i32>, models: &FeatureModels) {
         if matches!(self.predictors[v], Predictor::CopyOf(_)) {
             return;
         }
-        let (ctx, p) = self.predict(v);
-        for (j, (&x, &y)) in features.iter().zip(&p).enumerate() {
-            models.get(ctx, j).encode_signed(enc, x.wrapping_sub(y));
+        // Only a prediction inside the cluster can mix (the others cost the same either way).
+        if models.minor >= 2 && !self.inside(v).is_empty() {
+            // About what an IntModel spends: the length's symbol, then its mantissa.
+            let bits = |p: &[i32]| -> u64 { features.iter().zip(p).map(|(&x, &y)| 2 * (32 - x.wrapping_sub(y).unsigned_abs().leading_zeros()) as u64 + 1).sum() };
+            let (_, plain, mixed) = self.predictions(v, true);
+            let cost = &mut self.costs[self.labels[v] as usize];
+            cost[0] += bits(&plain);
+            cost[1] += mixed.as_deref().map_or(bits(&plain), bits);
         }
         self.features[v] = features;
+    }
+
+    /// The encoder's second pass: each cluster's mixing choice (1.2), the one its estimate
+    /// prefers, then the residuals of every vertex recorded.
+    pub fn encode_recorded(&mut self, enc: &mut RangeEncoder, models: &mut FeatureModels) {
+        if models.minor >= 2 {
+            self.mixed = self.costs.iter().map(|c| c[1] < c[0]).collect();
+            for &m in &self.mixed {
+                enc.encode_bit(&mut models.mixing, m);
+            }
+        }
+        for v in 0..self.predictors.len() {
+            if matches!(self.predictors[v], Predictor::CopyOf(_)) {
+                continue;
+            }
+            let (ctx, p) = self.predict(v);
+            for (j, (&x, &y)) in self.features[v].iter().zip(&p).enumerate() {
+                models.get(ctx, j).encode_signed(enc, x.wrapping_sub(y));
+            }
+        }
+    }
+
+    /// The decoder's mirror of [`Self::encode_recorded`]'s start: each cluster's mixing choice
+    /// (1.2), before the segment's first vertex.
+    pub fn decode_mixing(&mut self, dec: &mut RangeDecoder, models: &mut FeatureModels) {
+        if models.minor >= 2 {
+            self.mixed.iter_mut().for_each(|m| *m = dec.decode_bit(&mut models.mixing));
+        }
     }
 
     pub fn decode_vertex(&mut self, dec: &mut RangeDecoder, models: &mut FeatureModels, v: usize) -> Option<()> {
@@ -316,6 +406,65 @@ mod tests {
             list.dedup();
         }
         out
+    }
+
+    /// Codes `features` (one cluster on a grid of `nx` × `ny`, no traversal predictors: every
+    /// prediction is the parallelograms' or zero) in a stream of minor version `minor`; returns
+    /// the bytes and whether the cluster chose the mixed prediction.
+    fn code(nx: usize, ny: usize, features: &[Vec<i32>], minor: u8) -> (Vec<u8>, bool) {
+        let (predictors, para, bases) = grid_geometry(nx, ny, features[0].len());
+        let labels = vec![0u32; nx * ny];
+        let mut g = SegmentGeometry::new(&predictors, &labels, &bases, &[1.0], &para);
+        let mut models = FeatureModels::for_minor(minor);
+        for (v, f) in features.iter().enumerate() {
+            g.record_vertex(v, f.clone(), &models);
+        }
+        let mut enc = RangeEncoder::new();
+        g.encode_recorded(&mut enc, &mut models);
+        (enc.finish(), g.mixed[0])
+    }
+
+    fn grid_geometry(nx: usize, ny: usize, n: usize) -> (Vec<Predictor>, Vec<Vec<[u32; 3]>>, Vec<ClusterBasis>) {
+        let para = parallelograms(nx * ny, &crate::samples::grid_triangles(nx, ny));
+        let basis = ClusterBasis { mean: vec![0.0; 3], basis: nalgebra::DMatrix::zeros(3, n), projector: nalgebra::DMatrix::zeros(n, 3) };
+        (vec![Predictor::None; nx * ny], para, vec![basis])
+    }
+
+    fn decode(nx: usize, ny: usize, n: usize, bytes: &[u8], minor: u8) -> Option<Vec<Vec<i32>>> {
+        let (predictors, para, bases) = grid_geometry(nx, ny, n);
+        let labels = vec![0u32; nx * ny];
+        let mut g = SegmentGeometry::new(&predictors, &labels, &bases, &[1.0], &para);
+        let (mut dec, mut models) = (RangeDecoder::new(bytes), FeatureModels::for_minor(minor));
+        g.decode_mixing(&mut dec, &mut models);
+        for v in 0..nx * ny {
+            g.decode_vertex(&mut dec, &mut models, v)?;
+        }
+        Some(g.features)
+    }
+
+    #[test]
+    fn each_cluster_mixes_its_prediction_only_where_that_codes_smaller() {
+        let (nx, ny) = (24, 20);
+        let mut next = crate::samples::soup_draws(11);
+        // A plane, which the parallelogram predicts exactly, and a rough surface, where the
+        // neighbours' mean cancels part of its error.
+        let plane: Vec<Vec<i32>> = (0..nx * ny).map(|v| (0..4).map(|j| (5 * (v % nx) + 3 * (v / nx) + j) as i32).collect()).collect();
+        let rough: Vec<Vec<i32>> = (0..nx * ny)
+            .map(|v| (0..4).map(|j| (((v % nx) as f64 / (2.0 + j as f64)).sin() * 60.0) as i32 + next(41) as i32 - 20).collect())
+            .collect();
+        for (name, features, mixes) in [("plane", &plane, false), ("rough", &rough, true)] {
+            let (old, _) = code(nx, ny, features, 1);
+            let (new, mixed) = code(nx, ny, features, 2);
+            assert_eq!(mixed, mixes, "{name}");
+            if mixes {
+                assert!(new.len() < old.len() * 97 / 100, "{name}: {} bytes mixed against {}", new.len(), old.len());
+            } else {
+                assert!(new.len() <= old.len() + 1, "{name}: {} bytes against {}", new.len(), old.len());
+            }
+            // Each version decodes by its own rule.
+            assert_eq!(decode(nx, ny, 4, &new, 2).as_ref(), Some(features), "{name}");
+            assert_eq!(decode(nx, ny, 4, &old, 1).as_ref(), Some(features), "{name}");
+        }
     }
 
     #[test]

@@ -14,14 +14,16 @@
 //! residual, u_et the edge's unit direction in the original, w_et = 1 / l_et (STED weighs an
 //! edge's squared relative error by its length: 1 / l² gave crane −10% instead of −11%), w̄
 //! the mean weight and λ [`Params::edge_fit_weight`](super::Params::edge_fit_weight). A fixed
-//! number of conjugate-gradient steps from δ = 0, in a fixed order: the same bits on any
-//! machine and thread count.
+//! number of conjugate-gradient steps from δ = 0, preconditioned by the diagonal, in a fixed
+//! order: the same bits on any machine and thread count.
 
 use super::basis::ClusterBasis;
 use rayon::prelude::*;
 
 /// Conjugate-gradient steps. On crane at its rate-controlled settings, in the edge metric: 5
-/// steps take 9.9% off the stream at the same STED, 10 take 10.7%, 20 and 40 take 11.0%.
+/// steps took 9.9% off the stream at the same STED, 10 took 10.7%, 20 and 40 11.0%, before
+/// the preconditioner. With it, on crane's plain PCA at its session-10 settings: 10 steps
+/// take 7.56% off (7.41% without it; 8 steps 7.43%, 20 without it 7.70%).
 pub const FIT_ITERATIONS: usize = 10;
 
 /// The feature vectors (unquantised, n × N row-major) of a cluster's `rows` (its n
@@ -60,15 +62,17 @@ pub fn fit_features(rows: Vec<f32>, dim: usize, edges: &[(u32, u32)], basis: &Cl
         }
     });
     drop(rows);
-    let op = Operator { positions, dim, n, nb, edges, rows_of_basis: rows_of(basis, dim, nb), columns: basis.basis.as_slice(), mean: &basis.mean };
+    let op = Operator { positions, dim, n, nb, edges, rows_of_basis: rows_of(basis, dim, nb), columns: basis.basis.iter().map(|&e| e as f32).collect(), mean: &basis.mean };
     let mean_weight = op.mean_weight();
     if !(mean_weight > 0.0 && mean_weight.is_finite()) {
         return coefficients;
     }
     let scale = weight / mean_weight;
     // The orthogonal projection's residuals r, frame-major. The trajectory-space buffers are
-    // f32, their sums f64: with f64 buffers (and stored per-edge factors) crane's rate control
-    // peaked at 70 MiB, with these at 64.
+    // f32: with f64 buffers (and stored per-edge factors) crane's rate control peaked at 70
+    // MiB, with these at 64. Their kernels compute in f32 too (twice the lanes, and the edges'
+    // 1 / l³ without f64's square root and division: crane's fit 2.3–3.8 → 1.3–1.5 s); the
+    // coefficients and the conjugate gradients stay f64.
     let mut y = vec![0f32; n * dim];
     op.to_trajectories(&coefficients, &mut y, true);
     // A(x) = x + scale · Bᵀ W B x, b = scale · Bᵀ W r, in the coefficients (n × N); the edge
@@ -78,12 +82,16 @@ pub fn fit_features(rows: Vec<f32>, dim: usize, edges: &[(u32, u32)], basis: &Cl
     op.edges_into(&y, &mut z);
     op.to_coefficients(&z, &mut r);
     r.iter_mut().for_each(|b| *b *= scale);
+    // Jacobi preconditioning: A's diagonal varies with each vertex's edges (their weights
+    // 1 / l and their number).
+    let inverse_diagonal: Vec<f64> = op.edge_diagonal().iter().map(|&d| 1.0 / (1.0 + scale * d)).collect();
     let mut x = vec![0f64; n * nb];
-    let mut p = r.clone();
+    let mut s: Vec<f64> = r.iter().zip(&inverse_diagonal).map(|(r, m)| r * m).collect();
+    let mut p = s.clone();
     let mut ap = vec![0f64; n * nb];
-    let mut rr = dot(&r, &r);
+    let mut rs = dot(&r, &s);
     for _ in 0..FIT_ITERATIONS {
-        if !(rr > 0.0 && rr.is_finite()) {
+        if !(rs > 0.0 && rs.is_finite()) {
             break;
         }
         op.to_trajectories(&p, &mut y, false);
@@ -96,16 +104,19 @@ pub fn fit_features(rows: Vec<f32>, dim: usize, edges: &[(u32, u32)], basis: &Cl
         if !(pap > 0.0 && pap.is_finite()) {
             break;
         }
-        let alpha = rr / pap;
+        let alpha = rs / pap;
         for ((x, r), (&p, &a)) in x.iter_mut().zip(r.iter_mut()).zip(p.iter().zip(&ap)) {
             *x += alpha * p;
             *r -= alpha * a;
         }
-        let next = dot(&r, &r);
-        let beta = next / rr;
-        rr = next;
-        for (p, &r) in p.iter_mut().zip(&r) {
-            *p = r + beta * *p;
+        for ((s, &r), &m) in s.iter_mut().zip(&r).zip(&inverse_diagonal) {
+            *s = r * m;
+        }
+        let next = dot(&r, &s);
+        let beta = next / rs;
+        rs = next;
+        for (p, &s) in p.iter_mut().zip(&s) {
+            *p = s + beta * *p;
         }
     }
     for (c, d) in coefficients.iter_mut().zip(&x) {
@@ -114,10 +125,10 @@ pub fn fit_features(rows: Vec<f32>, dim: usize, edges: &[(u32, u32)], basis: &Cl
     coefficients
 }
 
-/// The basis as rows (D × N row-major): sample d of every vector together.
-fn rows_of(basis: &ClusterBasis, dim: usize, nb: usize) -> Vec<f64> {
+/// The basis as rows (D × N row-major, f32): sample d of every vector together.
+fn rows_of(basis: &ClusterBasis, dim: usize, nb: usize) -> Vec<f32> {
     let columns = basis.basis.as_slice();
-    (0..dim).flat_map(|d| (0..nb).map(move |j| columns[j * dim + d])).collect()
+    (0..dim).flat_map(|d| (0..nb).map(move |j| columns[j * dim + d] as f32)).collect()
 }
 
 /// Bᵀ W B and the projections between coefficients and trajectory space, for one cluster.
@@ -128,15 +139,15 @@ struct Operator<'a> {
     n: usize,
     nb: usize,
     edges: &'a [(u32, u32)],
-    rows_of_basis: Vec<f64>,
-    /// The basis vectors (D × N column-major, as `ClusterBasis::basis`).
-    columns: &'a [f64],
+    rows_of_basis: Vec<f32>,
+    /// The basis vectors (D × N column-major, as `ClusterBasis::basis`), in f32.
+    columns: Vec<f32>,
     mean: &'a [f64],
 }
 
 impl Operator<'_> {
     #[inline]
-    fn basis_row(&self, d: usize) -> &[f64] {
+    fn basis_row(&self, d: usize) -> &[f32] {
         &self.rows_of_basis[d * self.nb..(d + 1) * self.nb]
     }
 
@@ -168,6 +179,58 @@ impl Operator<'_> {
         per_frame.iter().sum::<f64>() / (self.edges.len() * frames) as f64
     }
 
+    /// The diagonal of Bᵀ W B (n × N): for vertex v and vector j, Σ_t ê_tjᵀ M_vt ê_tj with
+    /// M_vt = Σ over v's edges of d dᵀ / l³, and ê_tj vector j's 3 samples at frame t.
+    fn edge_diagonal(&self) -> Vec<f64> {
+        let (n, nb) = (self.n, self.nb);
+        // Each vertex's edges (the other ends), in edge order.
+        let mut starts = vec![0usize; n + 1];
+        for &(a, b) in self.edges {
+            starts[a as usize + 1] += 1;
+            starts[b as usize + 1] += 1;
+        }
+        for v in 0..n {
+            starts[v + 1] += starts[v];
+        }
+        let mut fill = starts.clone();
+        let mut others = vec![0u32; starts[n]];
+        for &(a, b) in self.edges {
+            others[fill[a as usize]] = b;
+            fill[a as usize] += 1;
+            others[fill[b as usize]] = a;
+            fill[b as usize] += 1;
+        }
+        let mut diagonal = vec![0f64; n * nb];
+        diagonal.par_chunks_mut(nb).enumerate().for_each(|(v, out)| {
+            let mut sums = vec![0f32; nb];
+            for t in 0..self.dim / 3 {
+                let frame = &self.positions[3 * t * n..3 * (t + 1) * n];
+                let p = &frame[3 * v..3 * v + 3];
+                let mut m = [0f32; 6];
+                for &o in &others[starts[v]..starts[v + 1]] {
+                    let q = &frame[3 * o as usize..3 * o as usize + 3];
+                    let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
+                    let Some(f) = inverse_cube(d) else { continue };
+                    let fd = [f * d[0], f * d[1], f * d[2]];
+                    m[0] += fd[0] * d[0];
+                    m[1] += 2.0 * fd[0] * d[1];
+                    m[2] += 2.0 * fd[0] * d[2];
+                    m[3] += fd[1] * d[1];
+                    m[4] += 2.0 * fd[1] * d[2];
+                    m[5] += fd[2] * d[2];
+                }
+                let (e0, e1, e2) = (self.basis_row(3 * t), self.basis_row(3 * t + 1), self.basis_row(3 * t + 2));
+                for ((o, &x), (&y, &z)) in sums.iter_mut().zip(e0).zip(e1.iter().zip(e2)) {
+                    *o += m[0] * x * x + m[3] * y * y + m[5] * z * z + m[1] * x * y + m[2] * x * z + m[4] * y * z;
+                }
+            }
+            for (o, s) in out.iter_mut().zip(&sums) {
+                *o = *s as f64;
+            }
+        });
+        diagonal
+    }
+
     /// z = Bᵀ W B y in trajectory space (both frame-major): for each frame and edge, the
     /// along-edge part of y_a − y_b, weighted by 1 / l, back onto both ends along the edge:
     /// (d·Δy) d / l³.
@@ -175,17 +238,16 @@ impl Operator<'_> {
         let n = self.n;
         z.par_chunks_mut(3 * n).zip(y.par_chunks(3 * n)).enumerate().for_each(|(t, (zf, yf))| {
             zf.iter_mut().for_each(|v| *v = 0.0);
+            let frame = &self.positions[3 * t * n..3 * (t + 1) * n];
             for &(a, b) in self.edges {
-                let (a, b) = (a as usize, b as usize);
-                let (d, l2) = self.vector(a, b, t);
-                if l2 <= 0.0 {
-                    continue;
-                }
-                let dy = |k: usize| yf[3 * a + k] as f64 - yf[3 * b + k] as f64;
-                let g = (d[0] * dy(0) + d[1] * dy(1) + d[2] * dy(2)) / (l2 * l2.sqrt());
+                let (a, b) = (3 * a as usize, 3 * b as usize);
+                let d = [frame[a] - frame[b], frame[a + 1] - frame[b + 1], frame[a + 2] - frame[b + 2]];
+                let Some(f) = inverse_cube(d) else { continue };
+                let dy = [yf[a] - yf[b], yf[a + 1] - yf[b + 1], yf[a + 2] - yf[b + 2]];
+                let g = (d[0] * dy[0] + d[1] * dy[1] + d[2] * dy[2]) * f;
                 for k in 0..3 {
-                    zf[3 * a + k] += (g * d[k]) as f32;
-                    zf[3 * b + k] -= (g * d[k]) as f32;
+                    zf[a + k] += g * d[k];
+                    zf[b + k] -= g * d[k];
                 }
             }
         });
@@ -200,18 +262,19 @@ impl Operator<'_> {
         y.par_chunks_mut(3 * n * FRAMES).enumerate().for_each(|(chunk, out)| {
             let first = 3 * chunk * FRAMES;
             let dims = out.len() / n;
-            let mut sums = [0f64; 3 * FRAMES];
+            let mut sums = [0f32; 3 * FRAMES];
             for v in 0..n {
                 let s = &mut sums[..dims];
                 s.iter_mut().for_each(|s| *s = 0.0);
                 for (j, &c) in x[v * nb..(v + 1) * nb].iter().enumerate() {
+                    let c = c as f32;
                     for (s, e) in s.iter_mut().zip(&self.columns[j * dim + first..j * dim + first + dims]) {
                         *s += c * e;
                     }
                 }
                 for (dd, &s) in s.iter().enumerate() {
                     let i = ((dd / 3) * n + v) * 3 + dd % 3;
-                    out[i] = if residual { self.positions[chunk * 3 * n * FRAMES + i] as f64 - self.mean[first + dd] - s } else { s } as f32;
+                    out[i] = if residual { (self.positions[chunk * 3 * n * FRAMES + i] as f64 - self.mean[first + dd] - s as f64) as f32 } else { s };
                 }
             }
         });
@@ -223,20 +286,32 @@ impl Operator<'_> {
         const BLOCK: usize = 32;
         let (n, nb) = (self.n, self.nb);
         x.par_chunks_mut(BLOCK * nb).enumerate().for_each(|(block, out)| {
-            out.iter_mut().for_each(|c| *c = 0.0);
+            let mut sums = vec![0f32; out.len()];
             let first = block * BLOCK;
             for d in 0..self.dim {
                 let (t, k) = (d / 3, d % 3);
                 let e = self.basis_row(d);
-                for (i, c) in out.chunks_exact_mut(nb).enumerate() {
-                    let zv = z[(t * n + first + i) * 3 + k] as f64;
+                for (i, c) in sums.chunks_exact_mut(nb).enumerate() {
+                    let zv = z[(t * n + first + i) * 3 + k];
                     for (c, e) in c.iter_mut().zip(e) {
                         *c += e * zv;
                     }
                 }
             }
+            for (o, s) in out.iter_mut().zip(&sums) {
+                *o = *s as f64;
+            }
         });
     }
+}
+
+/// 1 / l³ of an edge vector d, or none where that is not finite (no length, or so short
+/// that l³ leaves f32's range).
+#[inline]
+fn inverse_cube(d: [f32; 3]) -> Option<f32> {
+    let l2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+    let f = 1.0 / (l2 * l2.sqrt());
+    f.is_finite().then_some(f)
 }
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {

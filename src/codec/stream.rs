@@ -11,8 +11,9 @@ use super::error::{CodecError, ErrorKind};
 
 pub const MAGIC: &[u8; 4] = b"CDYC";
 pub const VERSION_MAJOR: u8 = 1;
-/// 1.1: lag prediction of the basis signals (BASE); a 1.1 decoder decodes 1.0 too.
-pub const VERSION_MINOR: u8 = 1;
+/// 1.1: lag prediction of the basis signals (BASE); 1.2: the feature vectors' prediction
+/// inside a cluster mixes in the neighbours' mean (FEAT). A decoder decodes every earlier minor.
+pub const VERSION_MINOR: u8 = 2;
 const PREAMBLE: usize = 8;
 
 /// Section tags, in the order they appear.
@@ -71,7 +72,7 @@ pub fn parse(bytes: &[u8]) -> Result<Vec<Section<'_>>, CodecError> {
     parse_versioned(bytes).map(|(_, sections)| sections)
 }
 
-/// [`parse`], with the stream's minor version (where the formats of 1.0 and 1.1 differ).
+/// [`parse`], with the stream's minor version (where the formats of 1.0, 1.1 and 1.2 differ).
 pub fn parse_versioned(bytes: &[u8]) -> Result<(u8, Vec<Section<'_>>), CodecError> {
     let err = |kind, offset| CodecError::new(kind, "preamble", offset);
     if bytes.len() < PREAMBLE {

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Independent decoder of a Coddyac 1.0 or 1.1 stream, written from Appendix A of the README only.
+"""Independent decoder of a Coddyac 1.0, 1.1 or 1.2 stream, written from Appendix A of the README only.
 
 Usage: peek.py FILE.glb|STREAM.cdyc [--positions OUT.json] [--compare DECODED.glb]
 Decodes the first stream of the first primitive that carries the extension and prints the
@@ -249,7 +249,7 @@ def glb_stream(path):
 
 
 def decode(s, log):
-    assert s[:4] == b"CDYC" and s[4] == 1 and s[5] <= 1, "magic/version"
+    assert s[:4] == b"CDYC" and s[4] == 1 and s[5] <= 2, "magic/version"
     minor = s[5]
     pos, secs = 8, {}
     for _ in range(s[6]):
@@ -478,6 +478,7 @@ def decode(s, log):
     m_lag, m_lag_delta, m_period = Bit(), Bit(), Int()  # 1.1
     m_lagged_mean, m_lagged_vec = Int(), [Int() for _ in range(8)]
     feat = [Int() for _ in range(48)]
+    m_mix = Bit()  # 1.2
     positions = [[None] * V for _ in range(F)]
     all_n = []
 
@@ -536,6 +537,9 @@ def decode(s, log):
                 out.append(0 if not math.isfinite(x) else int(max(-2**30, min(2**30, math.floor(abs(x) + 0.5) * (1 if x >= 0 else -1)))))
             return out
 
+        mixed = [minor >= 2 and frd.bit(m_mix) for _ in range(K)]  # 1.2, A.10
+        if minor >= 2:
+            log(f"FEAT segment {seg}: mixed prediction in clusters {[c for c in range(K) if mixed[c]]}")
         for k in range(coded):
             p = pred[k]
             if p[0] == "copy":
@@ -547,9 +551,14 @@ def decode(s, log):
             if inside:  # every parallelogram inside the cluster, averaged in integers
                 n_ = len(inside)
                 ctx, pr = 0, []
+                near = sorted({u for a, b, _ in inside for u in (a, b)})  # 1.2
                 for j in range(N):
                     sm = sum(q(a)[j] + q(b)[j] - q(cc)[j] for a, b, cc in inside)
-                    pr.append(max(-(1 << 31), min((1 << 31) - 1, (2 * sm + n_) // (2 * n_))))
+                    avg = (2 * sm + n_) // (2 * n_)
+                    if mixed[c]:  # halfway to the near vertices' mean
+                        m_ = len(near); mean_ = (2 * sum(q(u)[j] for u in near) + m_) // (2 * m_)
+                        avg = (avg + mean_ + 1) // 2
+                    pr.append(max(-(1 << 31), min((1 << 31) - 1, avg)))
             elif p[0] == "par":
                 l, r, b = p[1], p[2], p[3]
                 if same_(l):
