@@ -170,7 +170,8 @@ enum Command {
         /// error along edges, relative to each edge's length (what STED sees), weighs W times
         /// the vertices' own; 0 (the presets') for the paper's orthogonal projection. Rate
         /// control fits every trial with W (default 10) for STED and bpfv targets; 0 turns it off.
-        #[arg(long, value_parser = parse_weight, value_name = "W")]
+        /// Not with --target-kg, which never fits (the fit trades the vertices' error for the edges').
+        #[arg(long, value_parser = parse_weight, value_name = "W", conflicts_with = "target_kg")]
         edge_fit: Option<f64>,
         /// Longest segment in frames.
         #[arg(long)]

@@ -289,4 +289,7 @@ fn params_from_a_report_repeat_rate_controls_choice() {
             assert!(err.contains("weight"), "{name}{bad}: {err}");
         }
     }
+    // A KG target never fits: asking for a fit there is refused, not ignored.
+    let err = fails(dir.path(), &["encode", s, "-o", "x.glb", "--target-kg", "0.5", "--edge-fit", "10"], 2);
+    assert!(err.contains("--edge-fit") && err.contains("--target-kg"), "{err}");
 }
