@@ -400,9 +400,10 @@ impl Analysis<'_, '_> {
             let bases: Vec<ClusterBasis> =
                 quantised.iter().zip(&steps).map(|(q, &step)| q.dequantise(step / (dim as f64).sqrt())).collect();
             drop(quantised);
-            // Quantised feature vectors of the geometry vertices, a block at a time in parallel,
-            // then coded in order (not all of them held: they were the bases' size again at the
-            // peak of a fine trial).
+            // Quantised feature vectors of the geometry vertices, a block at a time in parallel
+            // (not all their trajectories held: they were the bases' size again at the peak of a
+            // fine trial), recorded in order, then coded once the segment's are all known: 1.2's
+            // mixing flags, which come first, are chosen from them.
             let mut geometry = SegmentGeometry::new(&conn.predictors, labels, &bases, &steps, &p.parallelograms);
             // The fit needs a cluster's feature vectors together: all of them, unquantised
             // (V × N values, a fraction of the frames), instead of a block at a time.
