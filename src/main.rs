@@ -333,7 +333,10 @@ type Result<T> = std::result::Result<T, String>;
 /// freed: on samba that kept ~80 MiB beyond the live heap at the peak. A fixed threshold turns
 /// that adjustment off; it can only be set before the process starts (`GLIBC_TUNABLES`; the
 /// crate has no unsafe code for `mallopt`), so the process runs itself once more with it.
-/// Other C libraries ignore the variable; a failed exec just carries on.
+/// Other C libraries ignore the variable; a failed exec just carries on. 64 KiB, not 128: crane's
+/// rate control peaked at 56.9–61.0 MiB in four runs against 61.2–67.0 in four (the arenas'
+/// free memory), for a little more system time; 32 KiB took a little more off but encodes ran
+/// 10–25% slower.
 #[cfg(target_os = "linux")]
 fn with_fixed_mmap_threshold() {
     use std::os::unix::process::CommandExt;
@@ -343,7 +346,7 @@ fn with_fixed_mmap_threshold() {
         return;
     }
     let Ok(exe) = std::env::current_exe() else { return };
-    let tunables = if current.is_empty() { format!("{TUNABLE}=131072") } else { format!("{current}:{TUNABLE}=131072") };
+    let tunables = if current.is_empty() { format!("{TUNABLE}=65536") } else { format!("{current}:{TUNABLE}=65536") };
     let mut args = std::env::args_os();
     let Some(arg0) = args.next() else { return };
     // Only returns on failure.

@@ -288,6 +288,17 @@ impl<'a> Prepared<'a> {
         }
         rows
     }
+
+    /// [`Self::cluster_rows`] frame-major (frame, vertex, coordinate), as the fit takes them.
+    fn cluster_frames(&self, m: &[usize], range: std::ops::Range<usize>) -> Vec<f32> {
+        let mut frames = Vec::with_capacity(3 * range.len() * m.len());
+        for fr in range {
+            for &kk in m {
+                frames.extend_from_slice(&self.anim.position(fr, self.source[kk]));
+            }
+        }
+        frames
+    }
 }
 
 /// A cluster's PCA truncated by `params.basis_size`'s rule (`n` trajectories of `dim`
@@ -416,7 +427,7 @@ impl Analysis<'_, '_> {
                     .iter()
                     .zip(&edges)
                     .zip(&bases)
-                    .map(|((m, e), b)| fit::fit_features(p.cluster_rows(m, range.clone()), dim, e, b, params.edge_fit_weight))
+                    .map(|((m, e), b)| fit::fit_features(p.cluster_frames(m, range.clone()), dim, e, b, params.edge_fit_weight))
                     .collect();
                 (per_cluster, member_slots(&self.members, coded))
             });

@@ -208,60 +208,67 @@ impl<'a> SegmentGeometry<'a> {
     /// Prediction context and predicted quantised feature vector of vertex `v`, with its cluster's
     /// mixing choice.
     fn predict(&self, v: usize) -> (usize, Vec<i32>) {
-        let (ctx, plain, mixed) = self.predictions(v, self.mixed[self.labels[v] as usize]);
-        (ctx, mixed.unwrap_or(plain))
+        let inside = self.inside(v);
+        if inside.is_empty() {
+            return self.predict_outside(v);
+        }
+        let averages = self.averages(v, &inside);
+        (0, if self.mixed[self.labels[v] as usize] { self.mix(&inside, &averages) } else { plain(averages) })
     }
 
-    /// The prediction of vertex `v`, and with `mix` also the mixed one where it applies
-    /// (1.2): halfway between the parallelograms' average and the mean of their near vertices
-    /// (each once). The parallelogram extrapolates, the mean smooths; on scanned meshes their
-    /// errors partly cancel (crane's features −3%), on smooth regular ones the parallelogram
-    /// is near exact (the samples' features +40–70% mixed), hence a choice per cluster.
-    fn predictions(&self, v: usize, mix: bool) -> (usize, Vec<i32>, Option<Vec<i32>>) {
+    /// Every parallelogram inside the cluster (`inside`, not empty), averaged and rounded in
+    /// integers (so both sides agree exactly), unclamped: several predictions cancel part of
+    /// each other's error.
+    fn averages(&self, v: usize, inside: &[&[u32; 3]]) -> Vec<i64> {
+        let n = self.bases[self.labels[v] as usize].basis.ncols();
+        let q = |u: u32| &self.features[root(self.predictors, u as usize)];
+        let count = inside.len() as i64;
+        (0..n)
+            .map(|j| {
+                let sum: i64 = inside.iter().map(|t| q(t[0])[j] as i64 + q(t[1])[j] as i64 - q(t[2])[j] as i64).sum();
+                (2 * sum + count).div_euclid(2 * count)
+            })
+            .collect()
+    }
+
+    /// The mixed prediction (1.2): halfway between the parallelograms' `averages` and the mean
+    /// of their near vertices (each once). The parallelogram extrapolates, the mean smooths;
+    /// on scanned meshes their errors partly cancel (crane's features −3%), on smooth regular
+    /// ones the parallelogram is near exact (the samples' features +40–70% mixed), hence a
+    /// choice per cluster.
+    fn mix(&self, inside: &[&[u32; 3]], averages: &[i64]) -> Vec<i32> {
+        let q = |u: u32| &self.features[root(self.predictors, u as usize)];
+        let mut near: Vec<u32> = inside.iter().flat_map(|t| [t[0], t[1]]).collect();
+        near.sort_unstable();
+        near.dedup();
+        let m = near.len() as i64;
+        averages
+            .iter()
+            .enumerate()
+            .map(|(j, &average)| {
+                let sum: i64 = near.iter().map(|&u| q(u)[j] as i64).sum();
+                clamp((average + (2 * sum + m).div_euclid(2 * m) + 1).div_euclid(2))
+            })
+            .collect()
+    }
+
+    /// The prediction of a vertex with no parallelogram inside its cluster.
+    fn predict_outside(&self, v: usize) -> (usize, Vec<i32>) {
         let c = self.labels[v];
-        let n = self.bases[c as usize].basis.ncols();
         let same = |u: u32| self.labels[root(self.predictors, u as usize)] == c;
         let q = |u: u32| &self.features[root(self.predictors, u as usize)];
-        // Every parallelogram inside the cluster, averaged (rounded in integers, so both
-        // sides agree exactly): several predictions cancel part of each other's error.
-        let inside = self.inside(v);
-        if !inside.is_empty() {
-            let count = inside.len() as i64;
-            let clamp = |x: i64| x.clamp(i32::MIN as i64, i32::MAX as i64) as i32;
-            let averages: Vec<i64> = (0..n)
-                .map(|j| {
-                    let sum: i64 = inside.iter().map(|t| q(t[0])[j] as i64 + q(t[1])[j] as i64 - q(t[2])[j] as i64).sum();
-                    (2 * sum + count).div_euclid(2 * count)
-                })
-                .collect();
-            let mixed = mix.then(|| {
-                let mut near: Vec<u32> = inside.iter().flat_map(|t| [t[0], t[1]]).collect();
-                near.sort_unstable();
-                near.dedup();
-                let m = near.len() as i64;
-                averages
-                    .iter()
-                    .enumerate()
-                    .map(|(j, &average)| {
-                        let sum: i64 = near.iter().map(|&u| q(u)[j] as i64).sum();
-                        clamp((average + (2 * sum + m).div_euclid(2 * m) + 1).div_euclid(2))
-                    })
-                    .collect()
-            });
-            return (0, averages.into_iter().map(clamp).collect(), mixed);
-        }
         match self.predictors[v] {
             Predictor::Parallelogram { left, right, base } => {
                 if let Some(&u) = [left, right].iter().find(|&&u| same(u)) {
-                    return (1, q(u).clone(), None);
+                    return (1, q(u).clone());
                 }
                 let (l, r, b) = (self.trajectory(left as usize), self.trajectory(right as usize), self.trajectory(base as usize));
                 let t: Vec<f64> = l.iter().zip(&r).zip(&b).map(|((x, y), z)| x + y - z).collect();
-                (1, self.project(c as usize, &t), None)
+                (1, self.project(c as usize, &t))
             }
-            Predictor::Neighbour(u) if same(u) => (1, q(u).clone(), None),
-            Predictor::Neighbour(u) => (1, self.project(c as usize, &self.trajectory(u as usize)), None),
-            _ => (2, vec![0; n], None),
+            Predictor::Neighbour(u) if same(u) => (1, q(u).clone()),
+            Predictor::Neighbour(u) => (1, self.project(c as usize, &self.trajectory(u as usize))),
+            _ => (2, vec![0; self.bases[c as usize].basis.ncols()]),
         }
     }
 
@@ -279,13 +286,15 @@ impl<'a> SegmentGeometry<'a> {
             return;
         }
         // Only a prediction inside the cluster can mix (the others cost the same either way).
-        if models.minor >= 2 && !self.inside(v).is_empty() {
+        let inside = if models.minor >= 2 { self.inside(v) } else { Vec::new() };
+        if !inside.is_empty() {
             // About what an IntModel spends: the length's symbol, then its mantissa.
             let bits = |p: &[i32]| -> u64 { features.iter().zip(p).map(|(&x, &y)| 2 * (32 - x.wrapping_sub(y).unsigned_abs().leading_zeros()) as u64 + 1).sum() };
-            let (_, plain, mixed) = self.predictions(v, true);
+            let averages = self.averages(v, &inside);
+            let mixed = bits(&self.mix(&inside, &averages));
             let cost = &mut self.costs[self.labels[v] as usize];
-            cost[0] += bits(&plain);
-            cost[1] += mixed.as_deref().map_or(bits(&plain), bits);
+            cost[0] += bits(&plain(averages));
+            cost[1] += mixed;
         }
         self.features[v] = features;
     }
@@ -371,6 +380,16 @@ pub fn parallelograms(vertex_count: usize, triangles: &[[u32; 3]]) -> Vec<Vec<[u
 
 pub fn quantise(x: f64) -> i32 {
     if x.is_finite() { x.round().clamp(-(1 << 30) as f64, (1 << 30) as f64) as i32 } else { 0 }
+}
+
+fn clamp(x: i64) -> i32 {
+    x.clamp(i32::MIN as i64, i32::MAX as i64) as i32
+}
+
+/// The plain prediction inside a cluster (1.0's and 1.1's; 1.2's where a cluster does not mix):
+/// the parallelograms' average, clamped.
+fn plain(averages: Vec<i64>) -> Vec<i32> {
+    averages.into_iter().map(clamp).collect()
 }
 
 #[cfg(test)]

@@ -26,14 +26,22 @@ use rayon::prelude::*;
 /// take 7.56% off (7.41% without it; 8 steps 7.43%, 20 without it 7.70%).
 pub const FIT_ITERATIONS: usize = 10;
 
-/// The feature vectors (unquantised, n × N row-major) of a cluster's `rows` (its n
-/// trajectories, n × `dim` row-major) in `basis`, fitted to `edges` (pairs of row indices)
-/// with weight `weight` (λ ≥ 0). Weight 0 or no edges gives the orthogonal projections.
+/// Frames of trajectory space the operator holds at a time (a multiple of [`FRAMES`]).
+const PASS_FRAMES: usize = 32;
+
+/// Frames per task of Ê x.
+const FRAMES: usize = 8;
+
+/// The feature vectors (unquantised, n × N row-major) of a cluster's n trajectories, given
+/// as `positions` (frame-major: frame, vertex, coordinate; `dim` = 3 × frames) in `basis`,
+/// fitted to `edges` (pairs of vertex indices) with weight `weight` (λ ≥ 0). Weight 0 or no
+/// edges gives the orthogonal projections.
 ///
-/// One cluster at a time, parallel inside: the trajectory-space buffers are frame-major
-/// (frame, vertex, coordinate), so that each frame's edges are summed on their own.
-pub fn fit_features(rows: Vec<f32>, dim: usize, edges: &[(u32, u32)], basis: &ClusterBasis, weight: f64) -> Vec<f64> {
-    let n = rows.len().checked_div(dim).unwrap_or(0);
+/// One cluster at a time, parallel inside. Frame-major, so that each frame's edges are summed
+/// on their own; the positions are the only buffer of the trajectories' size (the operator
+/// holds a few frames of trajectory space at a time).
+pub fn fit_features(positions: Vec<f32>, dim: usize, edges: &[(u32, u32)], basis: &ClusterBasis, weight: f64) -> Vec<f64> {
+    let n = positions.len().checked_div(dim).unwrap_or(0);
     let nb = basis.projector.nrows();
     let mut coefficients = vec![0f64; n * nb];
     if nb == 0 || n == 0 {
@@ -42,9 +50,9 @@ pub fn fit_features(rows: Vec<f32>, dim: usize, edges: &[(u32, u32)], basis: &Cl
     // Each coefficient summed over d in order, as the encoder's own projection sums it (the
     // same bits), but all N of a vertex side by side: the projector's columns are contiguous.
     let projector = basis.projector.as_slice();
-    coefficients.par_chunks_mut(nb).zip(rows.par_chunks_exact(dim)).for_each(|(c, t)| {
-        for (d, (&x, m)) in t.iter().zip(&basis.mean).enumerate() {
-            let centred = x as f64 - m;
+    coefficients.par_chunks_mut(nb).enumerate().for_each(|(v, c)| {
+        for (d, m) in basis.mean.iter().enumerate() {
+            let centred = positions[((d / 3) * n + v) * 3 + d % 3] as f64 - m;
             for (c, p) in c.iter_mut().zip(&projector[d * nb..(d + 1) * nb]) {
                 *c += p * centred;
             }
@@ -54,33 +62,21 @@ pub fn fit_features(rows: Vec<f32>, dim: usize, edges: &[(u32, u32)], basis: &Cl
     if weight == 0.0 || edges.is_empty() || frames == 0 {
         return coefficients;
     }
-    // The trajectories frame-major too: each frame's edges then read one small block.
-    let mut positions = vec![0f32; n * dim];
-    positions.par_chunks_mut(3 * n).enumerate().for_each(|(t, frame)| {
-        for (v, p) in frame.chunks_exact_mut(3).enumerate() {
-            p.copy_from_slice(&rows[v * dim + 3 * t..v * dim + 3 * t + 3]);
-        }
-    });
-    drop(rows);
-    let op = Operator { positions, dim, n, nb, edges, rows_of_basis: rows_of(basis, dim, nb), columns: basis.basis.iter().map(|&e| e as f32).collect(), mean: &basis.mean };
+    let op = Operator::new(positions, dim, edges, basis);
     let mean_weight = op.mean_weight();
     if !(mean_weight > 0.0 && mean_weight.is_finite()) {
         return coefficients;
     }
     let scale = weight / mean_weight;
-    // The orthogonal projection's residuals r, frame-major. The trajectory-space buffers are
-    // f32: with f64 buffers (and stored per-edge factors) crane's rate control peaked at 70
-    // MiB, with these at 64. Their kernels compute in f32 too (twice the lanes, and the edges'
-    // 1 / l³ without f64's square root and division: crane's fit 2.3–3.8 → 1.3–1.5 s); the
-    // coefficients and the conjugate gradients stay f64.
-    let mut y = vec![0f32; n * dim];
-    op.to_trajectories(&coefficients, &mut y, true);
-    // A(x) = x + scale · Bᵀ W B x, b = scale · Bᵀ W r, in the coefficients (n × N); the edge
-    // term in trajectory space (Ê x, then back by Êᵀ).
-    let mut z = vec![0f32; n * dim];
+    // b = scale · Bᵀ W r, r the orthogonal projection's residuals; A(x) = x + scale · Bᵀ W B x,
+    // in the coefficients (n × N), the edge term through trajectory space (Ê x, then back by
+    // Êᵀ). The trajectory-space values are f32: with f64 buffers (and stored per-edge factors)
+    // crane's rate control peaked at 70 MiB, with these at 64. Their kernels compute in f32 too
+    // (twice the lanes, and the edges' 1 / l³ without f64's square root and division: crane's
+    // fit 2.3–3.8 → 1.3–1.5 s); the coefficients and the conjugate gradients stay f64.
+    let mut pass = Pass::new(n, nb, frames);
     let mut r = vec![0f64; n * nb];
-    op.edges_into(&y, &mut z);
-    op.to_coefficients(&z, &mut r);
+    op.apply(&coefficients, &mut r, true, &mut pass);
     r.iter_mut().for_each(|b| *b *= scale);
     // Jacobi preconditioning: A's diagonal varies with each vertex's edges (their weights
     // 1 / l and their number).
@@ -94,9 +90,7 @@ pub fn fit_features(rows: Vec<f32>, dim: usize, edges: &[(u32, u32)], basis: &Cl
         if !(rs > 0.0 && rs.is_finite()) {
             break;
         }
-        op.to_trajectories(&p, &mut y, false);
-        op.edges_into(&y, &mut z);
-        op.to_coefficients(&z, &mut ap);
+        op.apply(&p, &mut ap, false, &mut pass);
         for (a, &q) in ap.iter_mut().zip(&p) {
             *a = q + scale * *a;
         }
@@ -139,13 +133,49 @@ struct Operator<'a> {
     n: usize,
     nb: usize,
     edges: &'a [(u32, u32)],
+    /// Each edge's 1 / l³ in each frame (frame-major; NaN where [`inverse_cube`] has none):
+    /// computed once, not in every step (their square roots and divisions were a tenth of
+    /// horse-gallop's rate control). One f32 per edge and frame, less than the positions.
+    inverse_cubes: Vec<f32>,
     rows_of_basis: Vec<f32>,
     /// The basis vectors (D × N column-major, as `ClusterBasis::basis`), in f32.
     columns: Vec<f32>,
     mean: &'a [f64],
 }
 
-impl Operator<'_> {
+/// The operator's trajectory-space buffers for [`PASS_FRAMES`] frames and its sums, made once
+/// per fit (fresh buffers in every step were a page fault per page).
+struct Pass {
+    y: Vec<f32>,
+    z: Vec<f32>,
+    sums: Vec<f32>,
+}
+
+impl Pass {
+    fn new(n: usize, nb: usize, frames: usize) -> Self {
+        let size = 3 * n * PASS_FRAMES.min(frames);
+        Pass { y: vec![0.0; size], z: vec![0.0; size], sums: vec![0.0; n * nb] }
+    }
+}
+
+impl<'a> Operator<'a> {
+    fn new(positions: Vec<f32>, dim: usize, edges: &'a [(u32, u32)], basis: &'a ClusterBasis) -> Self {
+        let n = positions.len().checked_div(dim).unwrap_or(0);
+        let nb = basis.projector.nrows();
+        let mut inverse_cubes = vec![0f32; edges.len() * (dim / 3)];
+        if n > 0 {
+            inverse_cubes.par_chunks_mut(edges.len().max(1)).zip(positions.par_chunks(3 * n)).for_each(|(out, frame)| {
+                for (f, &(a, b)) in out.iter_mut().zip(edges) {
+                    let (a, b) = (3 * a as usize, 3 * b as usize);
+                    let d = [frame[a] - frame[b], frame[a + 1] - frame[b + 1], frame[a + 2] - frame[b + 2]];
+                    *f = inverse_cube(d).unwrap_or(f32::NAN);
+                }
+            });
+        }
+        let columns = basis.basis.iter().map(|&e| e as f32).collect();
+        Operator { positions, dim, n, nb, edges, inverse_cubes, rows_of_basis: rows_of(basis, dim, nb), columns, mean: &basis.mean }
+    }
+
     #[inline]
     fn basis_row(&self, d: usize) -> &[f32] {
         &self.rows_of_basis[d * self.nb..(d + 1) * self.nb]
@@ -231,18 +261,58 @@ impl Operator<'_> {
         diagonal
     }
 
-    /// z = Bᵀ W B y in trajectory space (both frame-major): for each frame and edge, the
-    /// along-edge part of y_a − y_b, weighted by 1 / l, back onto both ends along the edge:
-    /// (d·Δy) d / l³.
-    fn edges_into(&self, y: &[f32], z: &mut [f32]) {
+    /// out = Êᵀ Bᵀ W B Ê x (x, out: n × N), or with `residual` Êᵀ Bᵀ W B r with r the
+    /// residual p − A − Ê x, through trajectory space [`PASS_FRAMES`] frames at a time: Ê x
+    /// for those frames, the edges, then Êᵀ's terms for them added to each vertex's sums. The
+    /// sums run over d in order across the passes, as one pass over all frames would: the
+    /// same bits, for buffers of a few frames instead of two of the trajectories' size (pcow's
+    /// largest cluster: 2 × 2.4 MB).
+    fn apply(&self, x: &[f64], out: &mut [f64], residual: bool, pass: &mut Pass) {
+        const BLOCK: usize = 32;
+        let (n, nb, frames) = (self.n, self.nb, self.dim / 3);
+        let sums = &mut pass.sums;
+        sums.iter_mut().for_each(|s| *s = 0.0);
+        for first in (0..frames).step_by(PASS_FRAMES) {
+            let count = PASS_FRAMES.min(frames - first);
+            let (y, z) = (&mut pass.y[..3 * n * count], &mut pass.z[..3 * n * count]);
+            self.to_trajectories(x, y, first, residual);
+            self.edges_into(y, z, first);
+            // Êᵀ z: a block of vertices at a time, so that each frame's part of z is read in
+            // one run.
+            sums.par_chunks_mut(BLOCK * nb).enumerate().for_each(|(block, sums)| {
+                let v0 = block * BLOCK;
+                for d in 3 * first..3 * (first + count) {
+                    let (t, k) = (d / 3 - first, d % 3);
+                    let e = self.basis_row(d);
+                    for (i, c) in sums.chunks_exact_mut(nb).enumerate() {
+                        let zv = z[(t * n + v0 + i) * 3 + k];
+                        for (c, e) in c.iter_mut().zip(e) {
+                            *c += e * zv;
+                        }
+                    }
+                }
+            });
+        }
+        for (o, s) in out.iter_mut().zip(sums.iter()) {
+            *o = *s as f64;
+        }
+    }
+
+    /// z = Bᵀ W B y in trajectory space for the frames from `first` on (y, z frame-major,
+    /// as many frames as they hold): for each frame and edge, the along-edge part of y_a − y_b,
+    /// weighted by 1 / l, back onto both ends along the edge: (d·Δy) d / l³.
+    fn edges_into(&self, y: &[f32], z: &mut [f32], first: usize) {
         let n = self.n;
         z.par_chunks_mut(3 * n).zip(y.par_chunks(3 * n)).enumerate().for_each(|(t, (zf, yf))| {
             zf.iter_mut().for_each(|v| *v = 0.0);
-            let frame = &self.positions[3 * t * n..3 * (t + 1) * n];
-            for &(a, b) in self.edges {
+            let frame = &self.positions[3 * (first + t) * n..3 * (first + t + 1) * n];
+            let factors = &self.inverse_cubes[(first + t) * self.edges.len()..(first + t + 1) * self.edges.len()];
+            for (&(a, b), &f) in self.edges.iter().zip(factors) {
+                if f.is_nan() {
+                    continue;
+                }
                 let (a, b) = (3 * a as usize, 3 * b as usize);
                 let d = [frame[a] - frame[b], frame[a + 1] - frame[b + 1], frame[a + 2] - frame[b + 2]];
-                let Some(f) = inverse_cube(d) else { continue };
                 let dy = [yf[a] - yf[b], yf[a + 1] - yf[b + 1], yf[a + 2] - yf[b + 2]];
                 let g = (d[0] * dy[0] + d[1] * dy[1] + d[2] * dy[2]) * f;
                 for k in 0..3 {
@@ -253,14 +323,14 @@ impl Operator<'_> {
         });
     }
 
-    /// y_v = Ê x_v for every vertex (x: n × N; y frame-major), or with `residual` the
-    /// residual p_v − A − Ê x_v. A few frames per task: for each vertex, its N coefficients
-    /// times the basis columns' samples of those frames (contiguous).
-    fn to_trajectories(&self, x: &[f64], y: &mut [f32], residual: bool) {
-        const FRAMES: usize = 8;
+    /// y_v = Ê x_v for every vertex (x: n × N; y frame-major, the frames from `first` on), or
+    /// with `residual` the residual p_v − A − Ê x_v. [`FRAMES`] frames per task: for each
+    /// vertex, its N coefficients times the basis columns' samples of those frames
+    /// (contiguous).
+    fn to_trajectories(&self, x: &[f64], y: &mut [f32], first: usize, residual: bool) {
         let (n, nb, dim) = (self.n, self.nb, self.dim);
         y.par_chunks_mut(3 * n * FRAMES).enumerate().for_each(|(chunk, out)| {
-            let first = 3 * chunk * FRAMES;
+            let start = 3 * (first + chunk * FRAMES);
             let dims = out.len() / n;
             let mut sums = [0f32; 3 * FRAMES];
             for v in 0..n {
@@ -268,38 +338,14 @@ impl Operator<'_> {
                 s.iter_mut().for_each(|s| *s = 0.0);
                 for (j, &c) in x[v * nb..(v + 1) * nb].iter().enumerate() {
                     let c = c as f32;
-                    for (s, e) in s.iter_mut().zip(&self.columns[j * dim + first..j * dim + first + dims]) {
+                    for (s, e) in s.iter_mut().zip(&self.columns[j * dim + start..j * dim + start + dims]) {
                         *s += c * e;
                     }
                 }
                 for (dd, &s) in s.iter().enumerate() {
                     let i = ((dd / 3) * n + v) * 3 + dd % 3;
-                    out[i] = if residual { (self.positions[chunk * 3 * n * FRAMES + i] as f64 - self.mean[first + dd] - s as f64) as f32 } else { s };
+                    out[i] = if residual { (self.positions[start * n + i] as f64 - self.mean[start + dd] - s as f64) as f32 } else { s };
                 }
-            }
-        });
-    }
-
-    /// x_v = Êᵀ z_v for every vertex (z frame-major), summed over frames in order; a block of
-    /// vertices at a time, so that each frame's part of z is read in one run.
-    fn to_coefficients(&self, z: &[f32], x: &mut [f64]) {
-        const BLOCK: usize = 32;
-        let (n, nb) = (self.n, self.nb);
-        x.par_chunks_mut(BLOCK * nb).enumerate().for_each(|(block, out)| {
-            let mut sums = vec![0f32; out.len()];
-            let first = block * BLOCK;
-            for d in 0..self.dim {
-                let (t, k) = (d / 3, d % 3);
-                let e = self.basis_row(d);
-                for (i, c) in sums.chunks_exact_mut(nb).enumerate() {
-                    let zv = z[(t * n + first + i) * 3 + k];
-                    for (c, e) in c.iter_mut().zip(e) {
-                        *c += e * zv;
-                    }
-                }
-            }
-            for (o, s) in out.iter_mut().zip(&sums) {
-                *o = *s as f64;
             }
         });
     }
@@ -360,6 +406,12 @@ mod tests {
         (rows, edges)
     }
 
+    /// Vertex-major rows (n × dim) frame-major, as the fit takes them.
+    fn frame_major(rows: &[f32], dim: usize) -> Vec<f32> {
+        let n = rows.len() / dim;
+        (0..dim / 3).flat_map(|t| (0..n).flat_map(move |v| (0..3).map(move |k| rows[v * dim + 3 * t + k]))).collect()
+    }
+
     /// Σ w (u · (error_a − error_b))² over edges and frames, and Σ |error|², of coefficients c.
     fn errors(rows: &[f32], dim: usize, edges: &[(u32, u32)], b: &ClusterBasis, c: &[f64]) -> (f64, f64) {
         let nb = b.projector.nrows();
@@ -390,15 +442,15 @@ mod tests {
         let dim = 3 * frames;
         let (rows, edges) = strip(10, frames);
         let b = basis(dim, 4, 7);
-        let plain = fit_features(rows.clone(), dim, &edges, &b, 0.0);
-        let fitted = fit_features(rows.clone(), dim, &edges, &b, 10.0);
+        let plain = fit_features(frame_major(&rows, dim), dim, &edges, &b, 0.0);
+        let fitted = fit_features(frame_major(&rows, dim), dim, &edges, &b, 10.0);
         let (along0, vertex0) = errors(&rows, dim, &edges, &b, &plain);
         let (along1, vertex1) = errors(&rows, dim, &edges, &b, &fitted);
         assert!(along1 < 0.9 * along0, "along-edge error {along1} against {along0}");
         // The orthogonal projection is the least vertex error: the fit pays some.
         assert!(vertex1 >= vertex0 && vertex1 < 1.5 * vertex0, "vertex error {vertex1} against {vertex0}");
         // A heavier weight goes further along the edges.
-        let (along2, _) = errors(&rows, dim, &edges, &b, &fit_features(rows.clone(), dim, &edges, &b, 100.0));
+        let (along2, _) = errors(&rows, dim, &edges, &b, &fit_features(frame_major(&rows, dim), dim, &edges, &b, 100.0));
         assert!(along2 < along1, "{along2} against {along1}");
     }
 
@@ -408,8 +460,8 @@ mod tests {
         let dim = 3 * frames;
         let (rows, edges) = strip(6, frames);
         let b = basis(dim, 3, 3);
-        let plain = fit_features(rows.clone(), dim, &edges, &b, 0.0);
-        assert_eq!(fit_features(rows.clone(), dim, &[], &b, 10.0), plain);
+        let plain = fit_features(frame_major(&rows, dim), dim, &edges, &b, 0.0);
+        assert_eq!(fit_features(frame_major(&rows, dim), dim, &[], &b, 10.0), plain);
         for v in 0..rows.len() / dim {
             for j in 0..3 {
                 let c: f64 = (0..dim).map(|d| b.projector[(j, d)] * rows[v * dim + d] as f64).sum();
@@ -418,10 +470,53 @@ mod tests {
         }
         // Degenerate input: edges of no length, an empty basis, no rows.
         let still = vec![1f32; 2 * dim];
-        assert_eq!(fit_features(still.clone(), dim, &[(0, 1)], &b, 10.0), fit_features(still.clone(), dim, &[(0, 1)], &b, 0.0));
+        assert_eq!(fit_features(frame_major(&still, dim), dim, &[(0, 1)], &b, 10.0), fit_features(frame_major(&still, dim), dim, &[(0, 1)], &b, 0.0));
         let empty = ClusterBasis { mean: vec![0.0; dim], basis: DMatrix::zeros(dim, 0), projector: DMatrix::zeros(0, dim) };
-        assert!(fit_features(rows.clone(), dim, &edges, &empty, 10.0).is_empty());
+        assert!(fit_features(frame_major(&rows, dim), dim, &edges, &empty, 10.0).is_empty());
         assert!(fit_features(Vec::new(), dim, &[], &b, 10.0).is_empty());
         assert!(fit_features(Vec::new(), 0, &[], &b, 10.0).is_empty());
+    }
+
+    #[test]
+    fn the_operator_over_several_passes_is_the_dense_product() {
+        // More frames than one pass holds, the last pass partial.
+        let frames = 2 * PASS_FRAMES + 5;
+        let dim = 3 * frames;
+        let (rows, edges) = strip(5, frames);
+        let n = rows.len() / dim;
+        let b = basis(dim, 3, 11);
+        let positions = frame_major(&rows, dim);
+        let op = Operator::new(positions, dim, &edges, &b);
+        let mut pass = Pass::new(n, 3, frames);
+        let x: Vec<f64> = (0..n * 3).map(|i| ((i * 7919) % 13) as f64 / 13.0 - 0.5).collect();
+        for residual in [false, true] {
+            let mut out = vec![0f64; n * 3];
+            op.apply(&x, &mut out, residual, &mut pass);
+            // Dense: y = Ê x (or p − A − Ê x), z = Σ_e (d·Δy) d / l³ on both ends, out = Êᵀ z.
+            let y = |v: usize, d: usize| {
+                let s: f64 = (0..3).map(|j| x[v * 3 + j] * b.basis[(d, j)]).sum();
+                if residual { rows[v * dim + d] as f64 - b.mean[d] - s } else { s }
+            };
+            let mut z = vec![0f64; n * dim];
+            for &(a, c) in &edges {
+                let (a, c) = (a as usize, c as usize);
+                for t in 0..frames {
+                    let dv: Vec<f64> = (0..3).map(|k| rows[a * dim + 3 * t + k] as f64 - rows[c * dim + 3 * t + k] as f64).collect();
+                    let l2: f64 = dv.iter().map(|q| q * q).sum();
+                    let g: f64 = (0..3).map(|k| dv[k] * (y(a, 3 * t + k) - y(c, 3 * t + k))).sum::<f64>() / (l2 * l2.sqrt());
+                    for k in 0..3 {
+                        z[a * dim + 3 * t + k] += g * dv[k];
+                        z[c * dim + 3 * t + k] -= g * dv[k];
+                    }
+                }
+            }
+            for v in 0..n {
+                for j in 0..3 {
+                    let want: f64 = (0..dim).map(|d| b.basis[(d, j)] * z[v * dim + d]).sum();
+                    let got = out[v * 3 + j];
+                    assert!((got - want).abs() <= 1e-3 * (1.0 + want.abs()), "vertex {v}, vector {j}, residual {residual}: {got} against {want}");
+                }
+            }
+        }
     }
 }
