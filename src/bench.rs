@@ -212,14 +212,20 @@ pub fn decode_peak_in_child(compressed: &Path) -> Option<u64> {
     v.get("peak_rss_bytes")?.as_u64()
 }
 
-/// The child's side of [`decode_peak_in_child`]: decodes `path` and reports this process's peak.
+/// The child's side of [`decode_peak_in_child`]: decodes `path` to a GLB beside it as
+/// `coddyac decode` does ([`pipeline::decode_to_file`]), removes that, and reports this
+/// process's peak.
 pub fn decode_peak(path: &Path) -> Result<serde_json::Value, String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let t = Instant::now();
-    let (glb, streams) = decode_windowed(&bytes, &path.display().to_string()).map_err(|e| e.to_string())?;
+    let doc = Document::load(path).map_err(|e| e.to_string())?;
+    let out = path.with_extension("decoded.glb");
+    let decoded = pipeline::decode_to_file(&doc, None, &DeblockParams::default(), &out);
     let seconds = t.elapsed().as_secs_f64();
+    let output_bytes = std::fs::metadata(&out).map(|m| m.len()).unwrap_or(0);
+    let _ = std::fs::remove_file(&out);
+    let streams = decoded.map_err(|e| e.to_string())?;
     let vf: usize = streams.iter().map(|s| s.vertices * s.frames).sum();
-    Ok(serde_json::json!({"file": path, "seconds": seconds, "output_bytes": glb.len(), "vertex_frames": vf, "peak_rss_bytes": peak_rss()}))
+    Ok(serde_json::json!({"file": path, "seconds": seconds, "output_bytes": output_bytes, "vertex_frames": vf, "peak_rss_bytes": peak_rss()}))
 }
 
 /// The compressed file as `coddyac encode` writes it, without the report's extra decodes and

@@ -341,12 +341,14 @@ type Result<T> = std::result::Result<T, String>;
 fn with_fixed_mmap_threshold() {
     use std::os::unix::process::CommandExt;
     const TUNABLE: &str = "glibc.malloc.mmap_threshold";
+    const THRESHOLD: u32 = 64 * 1024;
     let current = std::env::var("GLIBC_TUNABLES").unwrap_or_default();
     if current.contains(TUNABLE) {
         return;
     }
     let Ok(exe) = std::env::current_exe() else { return };
-    let tunables = if current.is_empty() { format!("{TUNABLE}=65536") } else { format!("{current}:{TUNABLE}=65536") };
+    let setting = format!("{TUNABLE}={THRESHOLD}");
+    let tunables = if current.is_empty() { setting } else { format!("{current}:{setting}") };
     let mut args = std::env::args_os();
     let Some(arg0) = args.next() else { return };
     // Only returns on failure.
@@ -701,11 +703,13 @@ fn run(command: Command) -> Result<()> {
         Command::Decode { input, output, deblock, no_deblock, json } => {
             let t = Instant::now();
             let mode = if no_deblock { Some(DeblockMode::Off) } else { deblock.mode() };
+            if same_file(&input, &output) {
+                return Err(format!("{}: refusing to overwrite the input", output.display()));
+            }
             let doc = Document::load(&input).map_err(|e| e.to_string())?;
-            // The frames go straight into the document's morph targets, a window at a time.
-            let (out, streams) = pipeline::decode_document(&doc, mode, &DeblockParams::default()).map_err(|e| e.to_string())?;
+            // The frames go straight into the file's morph targets, a window at a time.
+            let streams = pipeline::decode_to_file(&doc, mode, &DeblockParams::default(), &output).map_err(|e| e.to_string())?;
             drop(doc);
-            save(&out, &output, &[&input])?;
             let seconds = t.elapsed().as_secs_f64();
             let output_bytes = std::fs::metadata(&output).map(|m| m.len()).unwrap_or(0);
             if json {

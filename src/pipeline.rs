@@ -624,9 +624,65 @@ pub fn decode(doc: &Document, mode: Option<DeblockMode>, params: &DeblockParams)
 
 /// [`decode`] without the decoded animations: each stream's frames are made, deblocked and
 /// written into the document's morph-target deltas a window of frames at a time, so they are
-/// never all held beside the document (the CLI's decode; the same document as [`decode`]'s).
+/// never all held beside the document (the same document as [`decode`]'s).
 pub fn decode_document(doc: &Document, mode: Option<DeblockMode>, params: &DeblockParams) -> Result<(Document, Vec<DecodedStream>), Error> {
-    let streams = streams_to_decode(doc)?;
+    let mut out = doc.clone();
+    let (summary, _) = decode_into(&mut out, mode, params, None)?;
+    Ok((out, summary))
+}
+
+/// `coddyac decode`: [`decode_document`] saved to `path` (`.glb` or `.gltf`), atomically,
+/// without holding the frames' deltas in memory at all: each window's go to a file beside
+/// `path` as they are made, which is then copied behind the JSON (GLB, by the kernel) or
+/// base64-encoded into it (glTF). The same file as [`decode_document`]'s document saved.
+pub fn decode_to_file(doc: &Document, mode: Option<DeblockMode>, params: &DeblockParams, path: &Path) -> Result<Vec<DecodedStream>, Error> {
+    doc.output_kind(path)?;
+    // Without positional writes (`extension::write_at`), in memory.
+    if !cfg!(any(unix, windows)) {
+        let (out, summary) = decode_document(doc, mode, params)?;
+        out.save(path)?;
+        return Ok(summary);
+    }
+    let mut tail = ViewsFile::create(path)?;
+    let mut out = doc.clone();
+    let (summary, len) = decode_into(&mut out, mode, params, Some(&tail.file))?;
+    out.save_with_tail(path, &mut tail.file, len)?;
+    Ok(summary)
+}
+
+/// The file beside a GLB being written that holds its large views until they are copied
+/// into it; removed when dropped, whatever happened.
+struct ViewsFile {
+    file: std::fs::File,
+    path: std::path::PathBuf,
+}
+
+impl ViewsFile {
+    fn create(output: &Path) -> Result<ViewsFile, Error> {
+        let dir = output.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let fname = output.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let path = dir.join(format!(".{fname}.{}.views.tmp", std::process::id()));
+        let file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create_new(true)
+            .open(&path)
+            .map_err(|e| Error::Input(format!("{}: cannot write: {e}", path.display())))?;
+        Ok(ViewsFile { file, path })
+    }
+}
+
+impl Drop for ViewsFile {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
+/// Decodes the streams of `out` (a copy of the compressed document) into it, with the new
+/// views past buffer 0's bytes in `tail` if given (see [`extension::fill_windows_to`]);
+/// returns what was decoded and how many bytes went to `tail`.
+fn decode_into(out: &mut Document, mode: Option<DeblockMode>, params: &DeblockParams, tail: Option<&std::fs::File>) -> Result<(Vec<DecodedStream>, u64), Error> {
+    let streams = streams_to_decode(out)?;
     let mut windowed = Vec::with_capacity(streams.len());
     let mut summary = Vec::with_capacity(streams.len());
     for (at, s) in &streams {
@@ -640,9 +696,8 @@ pub fn decode_document(doc: &Document, mode: Option<DeblockMode>, params: &Deblo
     }
     let sources: Vec<(&extension::StreamRef, &dyn extension::FrameWindows)> =
         streams.iter().zip(&windowed).map(|((_, s), w)| (s, w as &dyn extension::FrameWindows)).collect();
-    let mut out = doc.clone();
-    extension::fill_windows(&mut out, &sources)?;
-    Ok((out, summary))
+    let len = extension::fill_windows_to(out, &sources, tail)?;
+    Ok((summary, len))
 }
 
 /// One stream [`decode_document`] decoded: where it was, its size, and the deblocking applied.

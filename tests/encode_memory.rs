@@ -101,43 +101,64 @@ fn target_data_used_elsewhere_is_kept() {
 /// Max RSS of `coddyac encode samba.glb ARGS` over the float32 frames, or `None` (said)
 /// without the data or `/usr/bin/time`.
 fn samba_encode_peak_ratio(args: &[&str]) -> Option<(f64, f64)> {
+    samba_encode(args).map(|e| (e.kib / 1024.0, e.kib * 1024.0 / e.frames_bytes))
+}
+
+/// What [`samba_encode`] ran: its output, the float32 frames' size and the peak.
+struct Encoded {
+    _dir: tempfile::TempDir,
+    out: std::path::PathBuf,
+    frames_bytes: f64,
+    kib: f64,
+}
+
+/// `command ARGS` under `/usr/bin/time`; its stdout and max RSS in KiB.
+fn peak_of(args: &[&std::ffi::OsStr], dir: &std::path::Path) -> (Vec<u8>, f64) {
+    let report = dir.join("peak.txt");
+    let status = std::process::Command::new("/usr/bin/time").args(["-f", "%M", "-o"]).arg(&report).arg(env!("CARGO_BIN_EXE_coddyac")).args(args).output().unwrap();
+    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+    let kib: f64 = std::fs::read_to_string(&report).unwrap().lines().last().unwrap().trim().parse().unwrap();
+    (status.stdout, kib)
+}
+
+fn samba_encode(args: &[&str]) -> Option<Encoded> {
     let path = support::shared_file("samba/samba.glb")?;
-    let time = std::path::Path::new("/usr/bin/time");
-    if !time.exists() {
+    if !std::path::Path::new("/usr/bin/time").exists() {
         eprintln!("skipped: no /usr/bin/time to read the peak with");
         return None;
     }
     let dir = support::tempdir();
     let out = dir.path().join("samba.glb");
-    let report = dir.path().join("peak.txt");
-    let status = std::process::Command::new(time)
-        .args(["-f", "%M", "-o"])
-        .arg(&report)
-        .arg(env!("CARGO_BIN_EXE_coddyac"))
-        .arg("encode")
-        .arg(&path)
-        .arg("-o")
-        .arg(&out)
-        .arg("--json")
-        .args(args)
-        .output()
-        .unwrap();
-    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
-    let v: Value = serde_json::from_slice(&status.stdout).unwrap();
+    let mut all: Vec<&std::ffi::OsStr> = vec!["encode".as_ref(), path.as_os_str(), "-o".as_ref(), out.as_os_str(), "--json".as_ref()];
+    all.extend(args.iter().map(std::ffi::OsStr::new));
+    let (stdout, kib) = peak_of(&all, dir.path());
+    let v: Value = serde_json::from_slice(&stdout).unwrap();
     let item = &v["files"][0]["items"][0];
     let frames_bytes = item["vertices"].as_f64().unwrap() * item["frames"].as_f64().unwrap() * 12.0;
-    let kib: f64 = std::fs::read_to_string(&report).unwrap().lines().last().unwrap().trim().parse().unwrap();
-    Some((kib / 1024.0, kib * 1024.0 / frames_bytes))
+    Some(Encoded { _dir: dir, out, frames_bytes, kib })
 }
 
 /// Max RSS of the whole `coddyac encode` on samba (medium) over its float32 frames: 6.4×
 /// two rounds ago, 4.5× after the third, 2.4× since the report measures its deblocking
 /// variants and the encoder scores its own a window of decoded frames at a time (2 cores,
 /// this machine). The bound is the aim, three times the frames.
+///
+/// Then `coddyac decode` of that file, to `.glb` and `.gltf`: 1.7× and 5.3× the frames while
+/// buffer 0 held the morph targets' deltas (and a `.gltf` their base64 too), 0.7× since they go
+/// to a file beside the output as each window is made. The bound, the frames' size once, fails
+/// if they are held again.
 #[test]
 fn encode_command_peak_stays_below_three_times_the_frames() {
-    let Some((mib, ratio)) = samba_encode_peak_ratio(&[]) else { return };
+    let Some(e) = samba_encode(&[]) else { return };
+    let (mib, ratio) = (e.kib / 1024.0, e.kib * 1024.0 / e.frames_bytes);
     assert!(ratio < 3.0, "encode peak {mib:.1} MiB = {ratio:.2}× the float32 frames");
+    for ext in ["decoded.glb", "decoded.gltf"] {
+        let decoded = e.out.with_extension(ext);
+        let (_, kib) = peak_of(&["decode".as_ref(), e.out.as_os_str(), "-o".as_ref(), decoded.as_os_str()], e.out.parent().unwrap());
+        let ratio = kib * 1024.0 / e.frames_bytes;
+        assert!(ratio < 1.0, "{ext}: decode peak {:.1} MiB = {ratio:.2}× the float32 frames", kib / 1024.0);
+        assert!(std::fs::metadata(&decoded).unwrap().len() as f64 > e.frames_bytes, "{ext}: the decoded file holds the frames");
+    }
 }
 
 /// The same with rate control (`--target-sted 0.01`; about 40 trials over several cluster counts

@@ -130,6 +130,11 @@ fn run_quality(rel: &str, loaded: &Loaded, q: Quality, dir: &Path) -> Run {
         // The CLI's decode (frames made a window at a time, never all held) writes the same file.
         let (windowed, _) = pipeline::decode_document(&cdoc, Some(mode), &DeblockParams::default()).unwrap_or_else(|e| panic!("{what}: windowed decode: {e}"));
         assert!(windowed.to_glb().unwrap() == decoded.to_glb().unwrap(), "{what}: the windowed decode gives another file");
+        // And the CLI's decode to a file, whose deltas go to a file beside it as they are made.
+        let fpath = dir.join(format!("to-file-{q:?}-{mode:?}.glb"));
+        pipeline::decode_to_file(&cdoc, Some(mode), &DeblockParams::default(), &fpath).unwrap_or_else(|e| panic!("{what}: decode to a file: {e}"));
+        assert!(std::fs::read(&fpath).unwrap() == decoded.to_glb().unwrap(), "{what}: the decode to a file gives another file");
+        std::fs::remove_file(&fpath).unwrap();
         let dpath = dir.join(format!("decoded-{q:?}-{mode:?}.glb"));
         decoded.save(&dpath).unwrap();
         let back = read_all(&dpath);
@@ -410,7 +415,23 @@ fn synthetic_document_keeps_everything() {
             let (whole, _) = pipeline::decode(&compressed, mode, &DeblockParams::default()).unwrap();
             let (windowed, _) = pipeline::decode_document(&compressed, mode, &DeblockParams::default()).unwrap();
             assert!(windowed.to_glb().unwrap() == whole.to_glb().unwrap(), "{mode:?}: the windowed decode gives another file");
+            // The CLI's decode to a file (GLB: the deltas through a file beside it; glTF: in memory).
+            for (ext, bytes) in [("glb", whole.to_glb().unwrap()), ("gltf", whole.to_gltf().unwrap())] {
+                let p = dir.path().join(format!("to-file.{ext}"));
+                pipeline::decode_to_file(&compressed, mode, &DeblockParams::default(), &p).unwrap();
+                assert!(std::fs::read(&p).unwrap() == bytes, "{mode:?}: the decode to a .{ext} file gives another file");
+                std::fs::remove_file(&p).unwrap();
+            }
         }
+        // A decode that cannot write leaves nothing behind; the input is never overwritten.
+        let nowhere = dir.path().join("missing").join("x.glb");
+        let e = pipeline::decode_to_file(&compressed, None, &DeblockParams::default(), &nowhere).unwrap_err().to_string();
+        assert!(e.contains("cannot write"), "{e}");
+        let cpath = dir.path().join("compressed.glb");
+        let e = pipeline::decode_to_file(&compressed, None, &DeblockParams::default(), &cpath).unwrap_err().to_string();
+        assert!(e.contains("refusing to overwrite"), "{e}");
+        let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).filter(|n| n.ends_with(".tmp")).collect();
+        assert!(left.is_empty(), "temporary files left behind: {left:?}");
         let p = dir.path().join("decoded.glb");
         d.save(&p).unwrap();
         let r = support::validator(&p);

@@ -213,7 +213,7 @@ impl<'a> Operator<'a> {
     /// M_vt = Σ over v's edges of d dᵀ / l³, and ê_tj vector j's 3 samples at frame t.
     fn edge_diagonal(&self) -> Vec<f64> {
         let (n, nb) = (self.n, self.nb);
-        // Each vertex's edges (the other ends), in edge order.
+        // Each vertex's edges (the other end and the edge's index), in edge order.
         let mut starts = vec![0usize; n + 1];
         for &(a, b) in self.edges {
             starts[a as usize + 1] += 1;
@@ -223,24 +223,30 @@ impl<'a> Operator<'a> {
             starts[v + 1] += starts[v];
         }
         let mut fill = starts.clone();
-        let mut others = vec![0u32; starts[n]];
-        for &(a, b) in self.edges {
-            others[fill[a as usize]] = b;
+        let mut others = vec![(0u32, 0u32); starts[n]];
+        for (e, &(a, b)) in self.edges.iter().enumerate() {
+            others[fill[a as usize]] = (b, e as u32);
             fill[a as usize] += 1;
-            others[fill[b as usize]] = a;
+            others[fill[b as usize]] = (a, e as u32);
             fill[b as usize] += 1;
         }
+        let edges = self.edges.len();
         let mut diagonal = vec![0f64; n * nb];
         diagonal.par_chunks_mut(nb).enumerate().for_each(|(v, out)| {
             let mut sums = vec![0f32; nb];
             for t in 0..self.dim / 3 {
                 let frame = &self.positions[3 * t * n..3 * (t + 1) * n];
+                let factors = &self.inverse_cubes[t * edges..(t + 1) * edges];
                 let p = &frame[3 * v..3 * v + 3];
                 let mut m = [0f32; 6];
-                for &o in &others[starts[v]..starts[v + 1]] {
+                for &(o, e) in &others[starts[v]..starts[v + 1]] {
                     let q = &frame[3 * o as usize..3 * o as usize + 3];
                     let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
-                    let Some(f) = inverse_cube(d) else { continue };
+                    // The table's 1 / l³, of ±d: the same bits (a negation is exact).
+                    let f = factors[e as usize];
+                    if f.is_nan() {
+                        continue;
+                    }
                     let fd = [f * d[0], f * d[1], f * d[2]];
                     m[0] += fd[0] * d[0];
                     m[1] += 2.0 * fd[0] * d[1];

@@ -485,74 +485,93 @@ impl Deferred {
 
 /// Writes the deferred views into buffer 0, which becomes `end` bytes long: fresh zeroed memory
 /// (the allocator's zero pages, no memset, first touched by the writers in parallel) with the
-/// old bytes at its start, each view written in place, a frame per task. The results are put
-/// into the accessors in view order, so the file is the same for any thread count.
-fn flush(doc: &mut Document, pending: &mut Vec<Deferred>, bases: &[Vec<f32>], end: usize, sources: &[Source]) -> Result<(), GltfError> {
+/// old bytes at its start, each view written in place, a frame per task. With `tail`, buffer 0
+/// stays as it is and the bytes past it go to that file instead (at their offset less buffer
+/// 0's length, zeros between), so that the frames' deltas are never all in memory. The results
+/// are put into the accessors in view order, so the file is the same for any thread count.
+fn flush(doc: &mut Document, pending: &mut Vec<Deferred>, bases: &[Vec<f32>], end: usize, sources: &[Source], tail: Option<&std::fs::File>) -> Result<(), GltfError> {
     use rayon::prelude::*;
     if pending.is_empty() {
         return Ok(());
     }
     let name = doc.name.clone();
     let Some(buf) = doc.buffers.first_mut() else { return Ok(()) };
-    if end > buf.len() {
-        let mut grown = vec![0u8; end];
-        grown[..buf.len()].copy_from_slice(buf);
-        *buf = grown;
-    }
-    let mut slices = Vec::with_capacity(pending.len());
-    let mut rest: &mut [u8] = &mut buf[..];
-    let mut at = 0;
-    for d in pending.iter() {
-        let (_, tail) = std::mem::take(&mut rest).split_at_mut(d.offset - at);
-        let (mine, tail) = tail.split_at_mut(d.len);
-        slices.push(mine);
-        rest = tail;
-        at = d.offset + d.len;
-    }
-    // The views from memory, in parallel; the deltas apart, per source.
     let mut found: Vec<Option<Bounds>> = vec![None; pending.len()];
-    let mut direct = Vec::new();
-    // Per source: (frame, view, base, its bytes).
-    type Job<'b> = (usize, usize, usize, &'b mut [u8]);
-    let mut by_stream: BTreeMap<usize, Vec<Job>> = BTreeMap::new();
-    for (i, (out, d)) in slices.into_iter().zip(pending.iter()).enumerate() {
-        match d.data {
-            Data::Deltas { stream, frame, base } => by_stream.entry(stream).or_default().push((frame, i, base, out)),
-            _ => direct.push((i, out)),
-        }
-    }
-    let written: Vec<(usize, Option<Bounds>)> = direct.into_par_iter().map(|(i, out)| (i, pending[i].write(out, bases))).collect();
-    for (i, b) in written {
-        found[i] = b;
-    }
-    // Each source's frames a window at a time, in order, each window's frames in parallel:
-    // a decoder that makes its frames as they are asked for never holds them all.
-    for (stream, mut items) in by_stream {
-        let source = &sources[stream];
-        items.sort_by_key(|x| x.0);
-        let n = 3 * source.frames.vertex_count();
-        let mut next = 0;
-        // A frame its window does not hold (a source whose windows skip frames): none written.
-        let mut missing = None;
-        let mut visit = |range: std::ops::Range<usize>, window: &[f32]| {
-            let take = items[next..].iter().take_while(|x| x.0 < range.end).count();
-            let batch = &mut items[next..next + take];
-            next += take;
-            let b: Vec<(usize, usize, Option<Bounds>)> = batch
-                .par_iter_mut()
-                .map(|(k, i, base, out)| {
-                    let frame = k.checked_sub(range.start).and_then(|j| window.get(j * n..(j + 1) * n));
-                    (*k, *i, frame.map(|f| put_deltas(out, f, &bases[*base])))
-                })
-                .collect();
-            for (k, i, b) in b {
-                missing = missing.or(b.is_none().then_some(k));
+    match tail {
+        None => {
+            if end > buf.len() {
+                let mut grown = vec![0u8; end];
+                grown[..buf.len()].copy_from_slice(buf);
+                *buf = grown;
+            }
+            let mut slices = Vec::with_capacity(pending.len());
+            let mut rest: &mut [u8] = &mut buf[..];
+            let mut at = 0;
+            for d in pending.iter() {
+                let (_, tail) = std::mem::take(&mut rest).split_at_mut(d.offset - at);
+                let (mine, tail) = tail.split_at_mut(d.len);
+                slices.push(mine);
+                rest = tail;
+                at = d.offset + d.len;
+            }
+            // The views from memory, in parallel; the deltas apart, per source.
+            let mut direct = Vec::new();
+            let mut by_stream: BTreeMap<usize, Vec<DeltaJob<&mut [u8]>>> = BTreeMap::new();
+            for (i, (out, d)) in slices.into_iter().zip(pending.iter()).enumerate() {
+                match d.data {
+                    Data::Deltas { stream, frame, base } => by_stream.entry(stream).or_default().push((frame, i, base, out)),
+                    _ => direct.push((i, out)),
+                }
+            }
+            let written: Vec<(usize, Option<Bounds>)> = direct.into_par_iter().map(|(i, out)| (i, pending[i].write(out, bases))).collect();
+            for (i, b) in written {
                 found[i] = b;
             }
-        };
-        source.frames.for_each_window(&mut visit).map_err(|e| GltfError::new(&name, &source.path, e))?;
-        if let Some(k) = missing.or(items.get(next).map(|x| x.0)) {
-            return Err(GltfError::new(&name, &source.path, format!("the stream's frames lack frame {k}")));
+            for (stream, items) in by_stream {
+                let put = |out: &mut &mut [u8], frame: &[f32], base: &[f32]| Ok(put_deltas(out, frame, base));
+                write_deltas(&sources[stream], items, bases, &mut found, &name, put)?;
+            }
+        }
+        Some(file) => {
+            let held = buf.len();
+            let io = |e: std::io::Error| GltfError::new(&name, "", format!("cannot write the decoded views: {e}"));
+            file.set_len((end.max(held) - held) as u64).map_err(io)?;
+            let mut direct = Vec::new();
+            let mut by_stream: BTreeMap<usize, Vec<DeltaJob<usize>>> = BTreeMap::new();
+            for (i, d) in pending.iter().enumerate() {
+                match d.data {
+                    Data::Deltas { stream, frame, base } => by_stream.entry(stream).or_default().push((frame, i, base, d.offset - held)),
+                    _ => direct.push(i),
+                }
+            }
+            let written: Vec<Result<(usize, Option<Bounds>), std::io::Error>> = direct
+                .into_par_iter()
+                .map(|i| {
+                    let mut out = vec![0u8; pending[i].len];
+                    let b = pending[i].write(&mut out, bases);
+                    write_at(file, &out, (pending[i].offset - held) as u64).map(|_| (i, b))
+                })
+                .collect();
+            for w in written {
+                let (i, b) = w.map_err(io)?;
+                found[i] = b;
+            }
+            for (stream, items) in by_stream {
+                let lens: Vec<usize> = items.iter().map(|x| pending[x.1].len).collect();
+                let jobs = items.into_iter().zip(lens).map(|((k, i, base, at), len)| (k, i, base, (at, len))).collect();
+                let put = |&mut (at, len): &mut (usize, usize), frame: &[f32], base: &[f32]| {
+                    // One frame's bytes per thread, made once: fresh memory per frame costs a
+                    // page fault per 4 KiB (and an mmap and munmap past the mmap threshold).
+                    thread_local!(static OUT: std::cell::RefCell<Vec<u8>> = const { std::cell::RefCell::new(Vec::new()) });
+                    OUT.with_borrow_mut(|out| {
+                        // Every byte is written by `put_deltas`: no zeroing on reuse.
+                        out.resize(len, 0);
+                        let b = put_deltas(out, frame, base);
+                        write_at(file, out, at as u64).map(|_| b).map_err(|e| format!("cannot write the decoded views: {e}"))
+                    })
+                };
+                write_deltas(&sources[stream], jobs, bases, &mut found, &name, put)?;
+            }
         }
     }
     for (d, b) in pending.iter().zip(found) {
@@ -563,6 +582,89 @@ fn flush(doc: &mut Document, pending: &mut Vec<Deferred>, bases: &[Vec<f32>], en
         }
     }
     pending.clear();
+    Ok(())
+}
+
+/// Writes `bytes` at offset `at` of `file`, leaving its cursor alone where the platform can
+/// (threads write their views at once).
+fn write_at(file: &std::fs::File, bytes: &[u8], at: u64) -> std::io::Result<()> {
+    #[cfg(unix)]
+    {
+        std::os::unix::fs::FileExt::write_all_at(file, bytes, at)
+    }
+    #[cfg(windows)]
+    {
+        let mut done = 0;
+        while done < bytes.len() {
+            match std::os::windows::fs::FileExt::seek_write(file, &bytes[done..], at + done as u64) {
+                Ok(0) => return Err(std::io::ErrorKind::WriteZero.into()),
+                Ok(n) => done += n,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) => return Err(e),
+            }
+        }
+        Ok(())
+    }
+    #[cfg(not(any(unix, windows)))]
+    {
+        // No positional writes: `pipeline::decode_to_file` keeps the views in memory there.
+        let _ = (file, bytes, at);
+        Err(std::io::ErrorKind::Unsupported.into())
+    }
+}
+
+/// One morph target's view for [`write_deltas`]: (frame, index in the pending views, base, where its bytes go).
+type DeltaJob<T> = (usize, usize, usize, T);
+
+/// One source's frames a window at a time, in order, each window's frames in parallel (a
+/// decoder that makes its frames as they are asked for never holds them all): `put` writes
+/// a frame's deltas against its base where its job says and returns their bounds, which go to
+/// `found` at the view's index.
+fn write_deltas<T: Send>(
+    source: &Source,
+    mut items: Vec<DeltaJob<T>>,
+    bases: &[Vec<f32>],
+    found: &mut [Option<Bounds>],
+    name: &str,
+    put: impl Fn(&mut T, &[f32], &[f32]) -> Result<Bounds, String> + Sync,
+) -> Result<(), GltfError> {
+    use rayon::prelude::*;
+    items.sort_by_key(|x| x.0);
+    let n = 3 * source.frames.vertex_count();
+    let mut next = 0;
+    // A frame its window does not hold (a source whose windows skip frames): none written.
+    let mut missing = None;
+    let mut failed = None;
+    let mut visit = |range: std::ops::Range<usize>, window: &[f32]| {
+        let take = items[next..].iter().take_while(|x| x.0 < range.end).count();
+        let batch = &mut items[next..next + take];
+        next += take;
+        let b: Vec<(usize, usize, Result<Option<Bounds>, String>)> = batch
+            .par_iter_mut()
+            .map(|(k, i, base, out)| {
+                let frame = k.checked_sub(range.start).and_then(|j| window.get(j * n..(j + 1) * n));
+                (*k, *i, frame.map(|f| put(out, f, &bases[*base])).transpose())
+            })
+            .collect();
+        for (k, i, b) in b {
+            match b {
+                Ok(b) => {
+                    missing = missing.or(b.is_none().then_some(k));
+                    found[i] = b;
+                }
+                Err(e) => {
+                    failed.get_or_insert(e);
+                }
+            }
+        }
+    };
+    source.frames.for_each_window(&mut visit).map_err(|e| GltfError::new(name, &source.path, e))?;
+    if let Some(e) = failed {
+        return Err(GltfError::new(name, &source.path, e));
+    }
+    if let Some(k) = missing.or(items.get(next).map(|x| x.0)) {
+        return Err(GltfError::new(name, &source.path, format!("the stream's frames lack frame {k}")));
+    }
     Ok(())
 }
 
@@ -636,6 +738,13 @@ pub fn fill(doc: &mut Document, decoded: &[(StreamRef, Animation)]) -> Result<()
 
 /// [`fill`] with each stream's frames from a [`FrameWindows`] (the same document).
 pub fn fill_windows(doc: &mut Document, decoded: &[(&StreamRef, &dyn FrameWindows)]) -> Result<(), GltfError> {
+    fill_windows_to(doc, decoded, None).map(|_| ())
+}
+
+/// [`fill_windows`]; with `tail`, the new views' bytes past what buffer 0 then holds (the
+/// frames' deltas among them) go to that file, as [`Document::save_with_tail`] takes
+/// them, instead of into memory. Returns how many bytes went there.
+pub fn fill_windows_to(doc: &mut Document, decoded: &[(&StreamRef, &dyn FrameWindows)], tail: Option<&std::fs::File>) -> Result<u64, GltfError> {
     type Entry<'b> = (usize, &'b StreamRef, &'b dyn FrameWindows);
     let mut by_primitive: BTreeMap<(usize, usize), Vec<Entry>> = BTreeMap::new();
     for (i, &(s, a)) in decoded.iter().enumerate() {
@@ -682,7 +791,7 @@ pub fn fill_windows(doc: &mut Document, decoded: &[(&StreamRef, &dyn FrameWindow
             }
             None => {
                 // The accessor may be one filled above (shared by two primitives): its bytes first.
-                flush(doc, &mut pending, &bases, end, &sources)?;
+                flush(doc, &mut pending, &bases, end, &sources, None)?;
                 read_accessor_f32(doc, position)?.values
             }
         };
@@ -772,6 +881,16 @@ pub fn fill_windows(doc: &mut Document, decoded: &[(&StreamRef, &dyn FrameWindow
             }
         }
     }
-    flush(doc, &mut pending, &bases, end, &sources)?;
-    doc.compact()
+    // Compacted before the last views are written, so that each is written once, where it
+    // ends up (their offsets and accessors renumbered as compaction moves them).
+    let moved = doc.compact_deferred(end)?;
+    pending.retain_mut(|d| {
+        let Ok(j) = moved.deferred.binary_search_by_key(&(d.offset, d.len), |x| (x.0, x.1)) else { return false };
+        d.offset = moved.deferred[j].2;
+        d.accessor = d.accessor.and_then(|a| moved.accessors.get(&a).copied());
+        true
+    });
+    flush(doc, &mut pending, &bases, moved.end, &sources, tail)?;
+    let held = doc.buffers.first().map_or(0, Vec::len);
+    Ok(if tail.is_some() { moved.end.saturating_sub(held) as u64 } else { 0 })
 }

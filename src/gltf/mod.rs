@@ -316,6 +316,20 @@ impl Document {
         Ok((json, logical))
     }
 
+    /// [`Document::merged_json`] of the document with `tail` more bytes after buffer 0's (its
+    /// only buffer), which are written from elsewhere ([`Document::save_with_tail`]).
+    fn merged_json_with_tail(&self, tail: usize) -> Result<(Value, usize), GltfError> {
+        let (mut json, mut logical) = self.merged_json()?;
+        if tail > 0 {
+            if self.buffers.len() != 1 {
+                return Err(self.err("buffers", "internal: bytes after buffer 0 in a document of several buffers"));
+            }
+            logical += tail;
+            json["buffers"][0]["byteLength"] = json!(logical);
+        }
+        Ok((json, logical))
+    }
+
     /// Writes the merged buffer's bytes (`logical` of them, then zeros to `padded`).
     fn write_merged_bytes(&self, w: &mut impl std::io::Write, logical: usize, padded: usize) -> std::io::Result<()> {
         let mut written = 0usize;
@@ -328,13 +342,6 @@ impl Document {
             written += pad;
         }
         w.write_all(&vec![0u8; padded.saturating_sub(written)])
-    }
-
-    /// All buffers merged into one, as bytes (for the base64 of `.gltf`).
-    fn merged_bytes(&self, logical: usize) -> Vec<u8> {
-        let mut bin = Vec::with_capacity(logical);
-        let _ = self.write_merged_bytes(&mut bin, logical, logical);
-        bin
     }
 
     /// Writes the document as a GLB: one JSON chunk and one binary chunk holding all
@@ -352,7 +359,12 @@ impl Document {
     /// Everything of the GLB before the buffers' bytes (header, JSON chunk, binary chunk
     /// header), the buffers' logical length, and the binary chunk's length if there is one.
     fn glb_head(&self) -> Result<(Vec<u8>, usize, Option<usize>), GltfError> {
-        let (json, logical) = self.merged_json()?;
+        self.glb_head_with_tail(0)
+    }
+
+    /// [`Document::glb_head`] with `tail` more bytes after buffer 0's ([`Document::merged_json_with_tail`]).
+    fn glb_head_with_tail(&self, tail: usize) -> Result<(Vec<u8>, usize, Option<usize>), GltfError> {
+        let (json, logical) = self.merged_json_with_tail(tail)?;
         let mut js = serde_json::to_vec(&json).map_err(|e| self.err("", format!("cannot serialise JSON: {e}")))?;
         while js.len() % 4 != 0 {
             js.push(b' ');
@@ -403,18 +415,77 @@ impl Document {
 
     /// The document as `.gltf` JSON with all buffers merged into one base64 data URI.
     pub fn to_gltf(&self) -> Result<Vec<u8>, GltfError> {
-        let (mut json, logical) = self.merged_json()?;
-        let bin = self.merged_bytes(logical);
-        if let Some(b) = json.get_mut("buffers").and_then(|b| b.get_mut(0)).and_then(Value::as_object_mut) {
-            let uri = format!("data:application/octet-stream;base64,{}", base64::engine::general_purpose::STANDARD.encode(&bin));
-            b.insert("uri".into(), Value::String(uri));
+        let mut out = Vec::new();
+        self.write_gltf(&mut out, None)?;
+        Ok(out)
+    }
+
+    /// Writes [`Document::to_gltf`]'s bytes, the base64 streamed from the buffers (and from
+    /// `tail`, buffer 0's bytes past those held, as in [`Document::save_with_tail`]) rather
+    /// than made in memory: the merged bytes, their base64 and the JSON text holding it were
+    /// 5.3× the frames of a decoded samba.
+    fn write_gltf(&self, w: &mut impl std::io::Write, tail: Option<(&mut std::fs::File, usize)>) -> Result<(), GltfError> {
+        use base64::write::EncoderWriter;
+        // Not base64 (`@`, `-`), so no data URI holds it; the JSON is split there.
+        const MARK: &str = "@coddyac-buffer-0-base64@";
+        let io = |e: std::io::Error| self.err("", format!("cannot write: {e}"));
+        let tail_len = tail.as_ref().map_or(0, |t| t.1);
+        let (mut json, logical) = self.merged_json_with_tail(tail_len)?;
+        let has_buffer = match json.get_mut("buffers").and_then(|b| b.get_mut(0)).and_then(Value::as_object_mut) {
+            Some(b) => {
+                b.insert("uri".into(), Value::String(format!("data:application/octet-stream;base64,{MARK}")));
+                true
+            }
+            None => false,
+        };
+        let text = serde_json::to_vec_pretty(&json).map_err(|e| self.err("", format!("cannot serialise JSON: {e}")))?;
+        if !has_buffer {
+            return w.write_all(&text).map_err(io);
         }
-        serde_json::to_vec_pretty(&json).map_err(|e| self.err("", format!("cannot serialise JSON: {e}")))
+        // The merged bytes, base64-encoded as they are written.
+        let put_bytes = |out: &mut dyn std::io::Write, tail: Option<(&mut std::fs::File, usize)>| -> Result<(), GltfError> {
+            match tail {
+                None => self.write_merged_bytes(&mut &mut *out, logical, logical).map_err(io),
+                Some((file, len)) => {
+                    out.write_all(&self.buffers[0]).map_err(io)?;
+                    copy_from_start(file, len, out).map_err(io)
+                }
+            }
+        };
+        let marks: Vec<usize> = text.windows(MARK.len()).enumerate().filter(|(_, x)| *x == MARK.as_bytes()).map(|(i, _)| i).collect();
+        let [at] = marks[..] else {
+            // The mark in some string of the document itself: the base64 made in memory.
+            let mut bin = Vec::with_capacity(logical);
+            put_bytes(&mut bin, tail)?;
+            let uri = format!("data:application/octet-stream;base64,{}", base64::engine::general_purpose::STANDARD.encode(&bin));
+            json["buffers"][0]["uri"] = Value::String(uri);
+            return w.write_all(&serde_json::to_vec_pretty(&json).map_err(|e| self.err("", format!("cannot serialise JSON: {e}")))?).map_err(io);
+        };
+        w.write_all(&text[..at]).map_err(io)?;
+        let mut enc = EncoderWriter::new(&mut *w, &base64::engine::general_purpose::STANDARD);
+        put_bytes(&mut enc, tail)?;
+        enc.finish().map_err(io)?;
+        drop(enc);
+        w.write_all(&text[at + MARK.len()..]).map_err(io)
     }
 
     /// Saves as `.glb` or `.gltf` by the extension of `path`, atomically (temporary file in
     /// the same directory, then rename). Refuses to overwrite the file it was loaded from.
     pub fn save(&self, path: &Path) -> Result<(), GltfError> {
+        let glb = self.output_kind(path)?;
+        // Both stream from the buffers into the file: no whole-file copy in memory.
+        write_atomically(path, |w, _| {
+            if glb {
+                self.write_glb(w)
+            } else {
+                self.write_gltf(w, None)
+            }
+        })
+    }
+
+    /// Whether `path` asks for a GLB (`.glb`) or JSON (`.gltf`); an error for anything else
+    /// and for the file the document was loaded from.
+    pub fn output_kind(&self, path: &Path) -> Result<bool, GltfError> {
         let shown = path.display().to_string();
         let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
         let glb = match ext.as_deref() {
@@ -431,29 +502,30 @@ impl Document {
                 return Err(GltfError::new(&shown, "", "refusing to overwrite the input file"));
             }
         }
-        let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-        let fname = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        let tmp = dir.join(format!(".{fname}.{}.tmp", std::process::id()));
-        let io = |e: std::io::Error| GltfError::new(&shown, "", format!("cannot write: {e}"));
-        // A GLB streams from the buffers into the file: no whole-file copy in memory.
-        let written = (|| -> Result<(), GltfError> {
-            let file = std::fs::File::create(&tmp).map_err(io)?;
-            let mut w = std::io::BufWriter::with_capacity(1 << 20, file);
-            if glb {
-                self.write_glb(&mut w)?;
-            } else {
-                std::io::Write::write_all(&mut w, &self.to_gltf()?).map_err(io)?;
-            }
-            w.into_inner().map_err(|e| io(e.into_error()))?;
-            Ok(())
-        })();
-        if let Err(e) = written {
-            let _ = std::fs::remove_file(&tmp);
-            return Err(e);
+        Ok(glb)
+    }
+
+    /// [`Document::save`] of the document whose buffer 0 goes on with the `tail_len` bytes of
+    /// `tail` (read from its start): the large views that the decoder wrote to a file as it
+    /// made them instead of holding them (`extension::fill_windows_to`). The file is the one
+    /// [`Document::save`] writes of the document holding those bytes in buffer 0. In a GLB the
+    /// kernel copies them file to file (`copy_file_range`): they never enter this process.
+    pub fn save_with_tail(&self, path: &Path, tail: &mut std::fs::File, tail_len: u64) -> Result<(), GltfError> {
+        use std::io::Write as _;
+        let shown = path.display().to_string();
+        let glb = self.output_kind(path)?;
+        let tail_len = usize::try_from(tail_len).map_err(|_| GltfError::new(&shown, "", "output over the address space"))?;
+        if !glb {
+            return write_atomically(path, |w, _| self.write_gltf(w, Some((tail, tail_len))));
         }
-        std::fs::rename(&tmp, path).map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            io(e)
+        let (head, logical, bin_len) = self.glb_head_with_tail(tail_len)?;
+        write_atomically(path, |w, io| {
+            w.write_all(&head).map_err(io)?;
+            let Some(bin_len) = bin_len else { return Ok(()) };
+            let held = self.buffers.first().map_or(&[][..], Vec::as_slice);
+            w.write_all(held).map_err(io)?;
+            copy_from_start(tail, tail_len, w).map_err(io)?;
+            w.write_all(&vec![0u8; bin_len - logical]).map_err(io)
         })
     }
 
@@ -544,6 +616,17 @@ impl Document {
     /// and every `bufferView` key inside an `extensions` object, e.g. Draco or ours),
     /// and repacks all bytes into buffer 0.
     pub fn compact(&mut self) -> Result<(), GltfError> {
+        self.compact_deferred(0).map(|_| ())
+    }
+
+    /// [`Document::compact`] of a document whose buffer 0 is `end` bytes long in the JSON but
+    /// holds only its first bytes so far: the views past those bytes (made by
+    /// [`Document::add_buffer_view_deferred`], after every other view) are placed as compaction
+    /// places them, without bytes. Buffer 0 then holds the kept bytes before them; the caller
+    /// writes them where [`Compacted`] says, zeros between. An `end` within buffer 0 is plain
+    /// compaction.
+    pub(crate) fn compact_deferred(&mut self, end: usize) -> Result<Compacted, GltfError> {
+        let held = self.buffers.first().map_or(0, Vec::len);
         // Accessor references, as mutable JSON slots.
         let n_acc = self.list("accessors").len();
         let mut used_acc = BTreeSet::new();
@@ -579,21 +662,34 @@ impl Document {
         // Repack the kept views into buffer 0, in index order, each 8-byte aligned (any
         // component and matrix alignment stays valid).
         let mut plan = Vec::with_capacity(used_views.len());
-        let mut end = 0usize;
+        let mut deferred = Vec::new();
+        let mut packed = 0usize;
         for &i in &used_views {
             let path = format!("bufferViews[{i}]");
             let view = &self.list("bufferViews")[i];
             if view.get("extensions").and_then(|e| e.get("EXT_meshopt_compression")).is_some() {
                 return Err(self.err(&path, "compact does not repack EXT_meshopt_compression bufferViews"));
             }
+            let off = packed.next_multiple_of(8);
+            let start = get_index(view, "byteOffset", &self.name, &path)?.unwrap_or(0);
+            let len = get_index(view, "byteLength", &self.name, &path)?.unwrap_or(0);
+            let later = end > held && get_index(view, "buffer", &self.name, &path)? == Some(0) && start >= held && start.checked_add(len).is_some_and(|e| e <= end);
+            if later {
+                deferred.push((start, len, off));
+                packed = off + len;
+                continue;
+            }
+            if !deferred.is_empty() {
+                return Err(self.err(&path, "internal: a view with bytes after the views still to be written"));
+            }
             let (buffer, range) = self.buffer_view_range(i).map_err(|e| e.within(&path))?;
-            let off = end.next_multiple_of(8);
-            end = off + range.len();
+            packed = off + range.len();
             plan.push((buffer, range, off));
         }
         // In place when every view moves towards the start of the one buffer (then no
         // view's bytes are overwritten before they are moved): no second copy in memory.
         let in_place = self.buffers.len() == 1 && plan.iter().all(|(b, r, off)| *b == 0 && *off <= r.start);
+        let held_end = plan.last().map_or(0, |(_, r, off)| off + r.len());
         let bin = if in_place {
             let mut bin = std::mem::take(&mut self.buffers[0]);
             let mut written = 0usize;
@@ -605,11 +701,11 @@ impl Document {
                 }
                 written = off + r.len();
             }
-            bin.truncate(end);
+            bin.truncate(held_end);
             bin.shrink_to_fit();
             bin
         } else {
-            let mut bin = Vec::with_capacity(end);
+            let mut bin = Vec::with_capacity(if deferred.is_empty() { packed } else { held_end });
             for (b, r, off) in &plan {
                 bin.resize(*off, 0);
                 bin.extend_from_slice(&self.buffers[*b][r.clone()]);
@@ -617,7 +713,8 @@ impl Document {
             bin
         };
         let mut new_views = Vec::with_capacity(used_views.len());
-        for (&i, (_, _, off)) in used_views.iter().zip(&plan) {
+        let offsets = plan.iter().map(|p| p.2).chain(deferred.iter().map(|d| d.2));
+        for (&i, off) in used_views.iter().zip(offsets) {
             let mut view = self.list("bufferViews")[i].clone();
             view["buffer"] = json!(0);
             view["byteOffset"] = json!(off);
@@ -633,7 +730,8 @@ impl Document {
         let first = self.list("buffers").first().cloned().unwrap_or_else(|| json!({}));
         let mut buf0 = first.as_object().cloned().unwrap_or_default();
         buf0.remove("uri");
-        buf0.insert("byteLength".into(), json!(bin.len()));
+        let length = if deferred.is_empty() { bin.len() } else { packed };
+        buf0.insert("byteLength".into(), json!(length));
         self.buffers = vec![bin];
         *self.list_mut("buffers") = vec![Value::Object(buf0)];
         if self.list("bufferViews").is_empty() {
@@ -650,8 +748,59 @@ impl Document {
                 o.remove("accessors");
             }
         }
-        Ok(())
+        Ok(Compacted { accessors: acc_map, deferred, end: length })
     }
+}
+
+/// Where [`Document::compact_deferred`] moved things: accessor indices (old → new), the
+/// deferred views (old offset, length, new offset; in the order of their old offsets) and
+/// buffer 0's length.
+pub(crate) struct Compacted {
+    pub accessors: HashMap<usize, usize>,
+    pub deferred: Vec<(usize, usize, usize)>,
+    pub end: usize,
+}
+
+/// Copies the first `len` bytes of `from` to `to`; file to file (a GLB's `BufWriter<File>`) the
+/// kernel copies them (`copy_file_range`), without this process's memory.
+fn copy_from_start<W: std::io::Write + ?Sized>(from: &mut std::fs::File, len: usize, to: &mut W) -> std::io::Result<()> {
+    std::io::Seek::seek(from, std::io::SeekFrom::Start(0))?;
+    let copied = std::io::copy(&mut std::io::Read::take(&mut *from, len as u64), to)?;
+    if copied == len as u64 {
+        Ok(())
+    } else {
+        Err(std::io::Error::new(std::io::ErrorKind::UnexpectedEof, format!("{copied} of the {len} bytes written apart came back")))
+    }
+}
+
+/// Writes `path` atomically: `write` fills a temporary file in the same directory, which is
+/// then renamed to `path`; on any error the temporary file is removed and `path` untouched.
+fn write_atomically(
+    path: &Path,
+    write: impl FnOnce(&mut std::io::BufWriter<std::fs::File>, &dyn Fn(std::io::Error) -> GltfError) -> Result<(), GltfError>,
+) -> Result<(), GltfError> {
+    use std::io::Write as _;
+    let shown = path.display().to_string();
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let fname = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = dir.join(format!(".{fname}.{}.tmp", std::process::id()));
+    let io = |e: std::io::Error| GltfError::new(&shown, "", format!("cannot write: {e}"));
+    let written = (|| -> Result<(), GltfError> {
+        let file = std::fs::File::create(&tmp).map_err(io)?;
+        let mut w = std::io::BufWriter::with_capacity(1 << 20, file);
+        write(&mut w, &io)?;
+        w.flush().map_err(io)?;
+        w.into_inner().map_err(|e| io(e.into_error()))?;
+        Ok(())
+    })();
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e);
+    }
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        io(e)
+    })
 }
 
 /// Calls `f` on every JSON slot holding an accessor index.
@@ -789,6 +938,42 @@ mod tests {
         doc.buffers.push(vec![1, 2, 3]);
         doc.list_mut("buffers").push(json!({"byteLength": 3}));
         assert_eq!(doc.clone().into_glb().unwrap(), doc.to_glb().unwrap());
+    }
+
+    /// Compaction before the deferred views are written, then writing them where it says, is
+    /// the document that writing them first and compacting gives.
+    #[test]
+    fn compact_deferred_places_the_views_as_compact_does() {
+        let make = || {
+            let mut doc = Document::from_slice(br#"{"asset":{"version":"2.0"}}"#, None, "t.gltf").unwrap();
+            let dropped = doc.add_buffer_view(&[1, 2, 3, 4, 5], None);
+            let kept = doc.add_buffer_view(&[6, 7, 8, 9, 10, 11], None);
+            doc.add_accessor(json!({"bufferView": dropped, "componentType": 5121, "count": 5, "type": "SCALAR"}));
+            doc.add_accessor(json!({"bufferView": kept, "componentType": 5121, "count": 6, "type": "SCALAR"}));
+            let mut end = doc.buffers[0].len();
+            let (empty, at_empty) = doc.add_buffer_view_deferred(&mut end, 0, None);
+            let (full, at_full) = doc.add_buffer_view_deferred(&mut end, 7, None);
+            doc.add_accessor(json!({"bufferView": empty, "componentType": 5121, "count": 0, "type": "SCALAR"}));
+            doc.add_accessor(json!({"bufferView": full, "componentType": 5121, "count": 7, "type": "SCALAR"}));
+            doc.json["meshes"] = json!([{"primitives": [{"attributes": {"POSITION": 1}, "targets": [{"POSITION": 2}, {"POSITION": 3}]}]}]);
+            (doc, end, at_empty, at_full)
+        };
+        let bytes = [21u8, 22, 23, 24, 25, 26, 27];
+        let (mut first, end, _, at) = make();
+        first.buffers[0].resize(end, 0);
+        first.buffers[0][at..at + 7].copy_from_slice(&bytes);
+        first.compact().unwrap();
+
+        let (mut later, end, at_empty, at) = make();
+        let moved = later.compact_deferred(end).unwrap();
+        assert_eq!(moved.accessors.get(&3), Some(&2), "the accessors renumbered");
+        assert_eq!(moved.deferred.iter().map(|d| (d.0, d.1)).collect::<Vec<_>>(), vec![(at_empty, 0), (at, 7)]);
+        assert!(later.buffers[0].len() < moved.end, "the deferred bytes are not held");
+        let new_at = moved.deferred[1].2;
+        later.buffers[0].resize(moved.end, 0);
+        later.buffers[0][new_at..new_at + 7].copy_from_slice(&bytes);
+        assert_eq!(later.json, first.json);
+        assert_eq!(later.buffers, first.buffers);
     }
 
     #[test]
