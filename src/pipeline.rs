@@ -650,8 +650,8 @@ pub fn decode_to_file(doc: &Document, mode: Option<DeblockMode>, params: &Debloc
     Ok(summary)
 }
 
-/// The file beside a GLB being written that holds its large views until they are copied
-/// into it; removed when dropped, whatever happened.
+/// The file beside an output being written that holds its large views until they are copied
+/// (or base64-encoded) into it; removed when dropped, whatever happened.
 struct ViewsFile {
     file: std::fs::File,
     path: std::path::PathBuf,

@@ -560,8 +560,9 @@ fn flush(doc: &mut Document, pending: &mut Vec<Deferred>, bases: &[Vec<f32>], en
                 let lens: Vec<usize> = items.iter().map(|x| pending[x.1].len).collect();
                 let jobs = items.into_iter().zip(lens).map(|((k, i, base, at), len)| (k, i, base, (at, len))).collect();
                 let put = |&mut (at, len): &mut (usize, usize), frame: &[f32], base: &[f32]| {
-                    // One frame's bytes per thread, made once: fresh memory per frame costs a
-                    // page fault per 4 KiB (and an mmap and munmap past the mmap threshold).
+                    // One frame's bytes per thread, made once and kept for the thread's life
+                    // (a frame's size per thread): fresh memory per frame cost a page fault per
+                    // 4 KiB (and an mmap and munmap past the mmap threshold).
                     thread_local!(static OUT: std::cell::RefCell<Vec<u8>> = const { std::cell::RefCell::new(Vec::new()) });
                     OUT.with_borrow_mut(|out| {
                         // Every byte is written by `put_deltas`: no zeroing on reuse.
@@ -757,6 +758,8 @@ pub fn fill_windows_to(doc: &mut Document, decoded: &[(&StreamRef, &dyn FrameWin
     // `end` is buffer 0's length with the views deferred so far.
     let mut end = doc.buffers.first().map_or(0, Vec::len);
     let mut pending: Vec<Deferred> = Vec::new();
+    // The first of the views in `pending` (every view made from here on is deferred).
+    let mut first_pending = doc.list("bufferViews").len();
     let mut bases: Vec<Vec<f32>> = Vec::new();
     for ((m, p), list) in by_primitive {
         let path = format!("meshes[{m}].primitives[{p}]");
@@ -792,6 +795,7 @@ pub fn fill_windows_to(doc: &mut Document, decoded: &[(&StreamRef, &dyn FrameWin
             None => {
                 // The accessor may be one filled above (shared by two primitives): its bytes first.
                 flush(doc, &mut pending, &bases, end, &sources, None)?;
+                first_pending = doc.list("bufferViews").len();
                 read_accessor_f32(doc, position)?.values
             }
         };
@@ -883,7 +887,7 @@ pub fn fill_windows_to(doc: &mut Document, decoded: &[(&StreamRef, &dyn FrameWin
     }
     // Compacted before the last views are written, so that each is written once, where it
     // ends up (their offsets and accessors renumbered as compaction moves them).
-    let moved = doc.compact_deferred(end)?;
+    let moved = doc.compact_deferred(first_pending, end)?;
     pending.retain_mut(|d| {
         let Ok(j) = moved.deferred.binary_search_by_key(&(d.offset, d.len), |x| (x.0, x.1)) else { return false };
         d.offset = moved.deferred[j].2;

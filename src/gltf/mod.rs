@@ -616,16 +616,15 @@ impl Document {
     /// and every `bufferView` key inside an `extensions` object, e.g. Draco or ours),
     /// and repacks all bytes into buffer 0.
     pub fn compact(&mut self) -> Result<(), GltfError> {
-        self.compact_deferred(0).map(|_| ())
+        self.compact_deferred(usize::MAX, 0).map(|_| ())
     }
 
-    /// [`Document::compact`] of a document whose buffer 0 is `end` bytes long in the JSON but
-    /// holds only its first bytes so far: the views past those bytes (made by
-    /// [`Document::add_buffer_view_deferred`], after every other view) are placed as compaction
-    /// places them, without bytes. Buffer 0 then holds the kept bytes before them; the caller
-    /// writes them where [`Compacted`] says, zeros between. An `end` within buffer 0 is plain
-    /// compaction.
-    pub(crate) fn compact_deferred(&mut self, end: usize) -> Result<Compacted, GltfError> {
+    /// [`Document::compact`] of a document whose bufferViews from index `first` on were made by
+    /// [`Document::add_buffer_view_deferred`] and have no bytes yet (buffer 0 is `end` bytes long
+    /// in the JSON but holds only what comes before them): they are placed as compaction places
+    /// them, without bytes. Buffer 0 then holds the kept bytes before them; the caller writes
+    /// them where [`Compacted`] says, zeros between.
+    pub(crate) fn compact_deferred(&mut self, first: usize, end: usize) -> Result<Compacted, GltfError> {
         let held = self.buffers.first().map_or(0, Vec::len);
         // Accessor references, as mutable JSON slots.
         let n_acc = self.list("accessors").len();
@@ -673,14 +672,14 @@ impl Document {
             let off = packed.next_multiple_of(8);
             let start = get_index(view, "byteOffset", &self.name, &path)?.unwrap_or(0);
             let len = get_index(view, "byteLength", &self.name, &path)?.unwrap_or(0);
-            let later = end > held && get_index(view, "buffer", &self.name, &path)? == Some(0) && start >= held && start.checked_add(len).is_some_and(|e| e <= end);
-            if later {
+            if i >= first {
+                // Views in index order: every deferred view comes after the views with bytes.
+                if get_index(view, "buffer", &self.name, &path)? != Some(0) || start < held || start.checked_add(len).map_or(true, |e| e > end) {
+                    return Err(self.err(&path, format!("internal: a view still to be written outside bytes {held}..{end} of buffer 0")));
+                }
                 deferred.push((start, len, off));
                 packed = off + len;
                 continue;
-            }
-            if !deferred.is_empty() {
-                return Err(self.err(&path, "internal: a view with bytes after the views still to be written"));
             }
             let (buffer, range) = self.buffer_view_range(i).map_err(|e| e.within(&path))?;
             packed = off + range.len();
@@ -965,7 +964,7 @@ mod tests {
         first.compact().unwrap();
 
         let (mut later, end, at_empty, at) = make();
-        let moved = later.compact_deferred(end).unwrap();
+        let moved = later.compact_deferred(2, end).unwrap();
         assert_eq!(moved.accessors.get(&3), Some(&2), "the accessors renumbered");
         assert_eq!(moved.deferred.iter().map(|d| (d.0, d.1)).collect::<Vec<_>>(), vec![(at_empty, 0), (at, 7)]);
         assert!(later.buffers[0].len() < moved.end, "the deferred bytes are not held");
