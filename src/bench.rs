@@ -219,7 +219,7 @@ pub fn decode_peak(path: &Path) -> Result<serde_json::Value, String> {
     let t = Instant::now();
     let doc = Document::load(path).map_err(|e| e.to_string())?;
     let out = path.with_extension("decoded.glb");
-    let decoded = pipeline::decode_to_file(&doc, None, &DeblockParams::default(), &out);
+    let decoded = pipeline::decode_to_file(doc, None, &DeblockParams::default(), &out);
     let seconds = t.elapsed().as_secs_f64();
     let output_bytes = std::fs::metadata(&out).map(|m| m.len()).unwrap_or(0);
     let _ = std::fs::remove_file(&out);

@@ -505,7 +505,9 @@ fn run(command: Command) -> Result<()> {
         }
         Command::Convert { input, output, read } => {
             let t = Instant::now();
-            let l = pipeline::load(&input, &read.options()).map_err(|e| e.to_string())?;
+            let mut l = pipeline::load(&input, &read.options()).map_err(|e| e.to_string())?;
+            // The input's morph targets are written again from the frames: not held twice.
+            l.drop_replaced_data().map_err(|e| e.to_string())?;
             let doc = pipeline::to_per_frame(&l).map_err(|e| e.to_string())?;
             save(&doc, &output, &[&input])?;
             let size = std::fs::metadata(&output).map(|m| m.len()).unwrap_or(0);
@@ -708,8 +710,7 @@ fn run(command: Command) -> Result<()> {
             }
             let doc = Document::load(&input).map_err(|e| e.to_string())?;
             // The frames go straight into the file's morph targets, a window at a time.
-            let streams = pipeline::decode_to_file(&doc, mode, &DeblockParams::default(), &output).map_err(|e| e.to_string())?;
-            drop(doc);
+            let streams = pipeline::decode_to_file(doc, mode, &DeblockParams::default(), &output).map_err(|e| e.to_string())?;
             let seconds = t.elapsed().as_secs_f64();
             let output_bytes = std::fs::metadata(&output).map(|m| m.len()).unwrap_or(0);
             if json {
@@ -734,11 +735,17 @@ fn run(command: Command) -> Result<()> {
         }
         Command::Roundtrip { input, output, quality, read, report, json } => {
             let params = params_of(quality);
-            let l = pipeline::load(&input, &read.options()).map_err(|e| e.to_string())?;
+            if same_file(&input, &output) {
+                return Err(format!("{}: refusing to overwrite the input", output.display()));
+            }
+            // As `encode` and `decode` do it: the input's morph targets dropped once read, the
+            // decoded deltas never held.
+            let mut l = pipeline::load(&input, &read.options()).map_err(|e| e.to_string())?;
+            l.drop_replaced_data().map_err(|e| e.to_string())?;
             let (compressed, reports) = pipeline::encode(&l, &params, &input.display().to_string()).map_err(|e| e.to_string())?;
+            drop(l);
             let compressed_bytes = compressed.to_glb().map_err(|e| e.to_string())?.len() as u64;
-            let (decoded, _) = pipeline::decode_document(&compressed, None, &DeblockParams::default()).map_err(|e| e.to_string())?;
-            save(&decoded, &output, &[&input])?;
+            pipeline::decode_to_file(compressed, None, &DeblockParams::default(), &output).map_err(|e| e.to_string())?;
             let value = json!({"input": input, "output": output, "compressed_bytes": compressed_bytes, "params": params, "items": reports});
             if let Some(p) = report {
                 write_report(&p, &value)?;

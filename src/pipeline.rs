@@ -635,16 +635,18 @@ pub fn decode_document(doc: &Document, mode: Option<DeblockMode>, params: &Deblo
 /// without holding the frames' deltas in memory at all: each window's go to a file beside
 /// `path` as they are made, which is then copied behind the JSON (GLB, by the kernel) or
 /// base64-encoded into it (glTF). The same file as [`decode_document`]'s document saved.
-pub fn decode_to_file(doc: &Document, mode: Option<DeblockMode>, params: &DeblockParams, path: &Path) -> Result<Vec<DecodedStream>, Error> {
+/// Takes the document, which it fills in place: a copy would hold a `--fallback` file's
+/// uncompressed frames twice until they are dropped.
+pub fn decode_to_file(doc: Document, mode: Option<DeblockMode>, params: &DeblockParams, path: &Path) -> Result<Vec<DecodedStream>, Error> {
     doc.output_kind(path)?;
     // Without positional writes (`extension::write_at`), in memory.
     if !cfg!(any(unix, windows)) {
-        let (out, summary) = decode_document(doc, mode, params)?;
+        let (out, summary) = decode_document(&doc, mode, params)?;
         out.save(path)?;
         return Ok(summary);
     }
     let mut tail = ViewsFile::create(path)?;
-    let mut out = doc.clone();
+    let mut out = doc;
     let (summary, len) = decode_into(&mut out, mode, params, Some(&tail.file))?;
     out.save_with_tail(path, &mut tail.file, len)?;
     Ok(summary)

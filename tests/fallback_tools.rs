@@ -84,6 +84,9 @@ fn check(input: &Path, name: &str) {
     // The CLI's decode (a window of frames at a time) writes the same file from the fallback one.
     let (wf, _) = pipeline::decode_document(&fb, None, &params).unwrap_or_else(|e| panic!("{name}: windowed decode fallback: {e}"));
     assert!(wf.to_glb().unwrap() == df.to_glb().unwrap(), "{name}: the windowed decode of the fallback file differs");
+    let to_file = dir.path().join(format!("{name}.to-file.glb"));
+    pipeline::decode_to_file(fb.clone(), None, &params, &to_file).unwrap_or_else(|e| panic!("{name}: decode fallback to a file: {e}"));
+    assert!(std::fs::read(&to_file).unwrap() == df.to_glb().unwrap(), "{name}: the decode of the fallback file to a file differs");
     for ((_, x), (_, y)) in sp.iter().zip(&sf) {
         assert_eq!((x.vertex_count, x.frame_count), (y.vertex_count, y.frame_count), "{name}: decoded counts");
         assert!(same_bits(&x.positions, &y.positions), "{name}: decoded streams differ");

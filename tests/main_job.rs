@@ -132,7 +132,7 @@ fn run_quality(rel: &str, loaded: &Loaded, q: Quality, dir: &Path) -> Run {
         assert!(windowed.to_glb().unwrap() == decoded.to_glb().unwrap(), "{what}: the windowed decode gives another file");
         // And the CLI's decode to a file, whose deltas go to a file beside it as they are made.
         let fpath = dir.join(format!("to-file-{q:?}-{mode:?}.glb"));
-        pipeline::decode_to_file(&cdoc, Some(mode), &DeblockParams::default(), &fpath).unwrap_or_else(|e| panic!("{what}: decode to a file: {e}"));
+        pipeline::decode_to_file(cdoc.clone(), Some(mode), &DeblockParams::default(), &fpath).unwrap_or_else(|e| panic!("{what}: decode to a file: {e}"));
         assert!(std::fs::read(&fpath).unwrap() == decoded.to_glb().unwrap(), "{what}: the decode to a file gives another file");
         std::fs::remove_file(&fpath).unwrap();
         let dpath = dir.join(format!("decoded-{q:?}-{mode:?}.glb"));
@@ -418,17 +418,17 @@ fn synthetic_document_keeps_everything() {
             // The CLI's decode to a file (GLB: the deltas through a file beside it; glTF: in memory).
             for (ext, bytes) in [("glb", whole.to_glb().unwrap()), ("gltf", whole.to_gltf().unwrap())] {
                 let p = dir.path().join(format!("to-file.{ext}"));
-                pipeline::decode_to_file(&compressed, mode, &DeblockParams::default(), &p).unwrap();
+                pipeline::decode_to_file(compressed.clone(), mode, &DeblockParams::default(), &p).unwrap();
                 assert!(std::fs::read(&p).unwrap() == bytes, "{mode:?}: the decode to a .{ext} file gives another file");
                 std::fs::remove_file(&p).unwrap();
             }
         }
         // A decode that cannot write leaves nothing behind; the input is never overwritten.
         let nowhere = dir.path().join("missing").join("x.glb");
-        let e = pipeline::decode_to_file(&compressed, None, &DeblockParams::default(), &nowhere).unwrap_err().to_string();
+        let e = pipeline::decode_to_file(compressed.clone(), None, &DeblockParams::default(), &nowhere).unwrap_err().to_string();
         assert!(e.contains("cannot write"), "{e}");
         let cpath = dir.path().join("compressed.glb");
-        let e = pipeline::decode_to_file(&compressed, None, &DeblockParams::default(), &cpath).unwrap_err().to_string();
+        let e = pipeline::decode_to_file(compressed.clone(), None, &DeblockParams::default(), &cpath).unwrap_err().to_string();
         assert!(e.contains("refusing to overwrite"), "{e}");
         let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).filter(|n| n.ends_with(".tmp")).collect();
         assert!(left.is_empty(), "temporary files left behind: {left:?}");
