@@ -528,8 +528,11 @@ fn flush(doc: &mut Document, pending: &mut Vec<Deferred>, bases: &[Vec<f32>], en
                 found[i] = b;
             }
             for (stream, items) in by_stream {
-                let put = |out: &mut &mut [u8], frame: &[f32], base: &[f32]| Ok(put_deltas(out, frame, base));
-                write_deltas(&sources[stream], items, bases, &mut found, &name, put)?;
+                // Each frame's deltas straight into its place in buffer 0, the window's in parallel.
+                let put = |batch: &mut [DeltaJob<&mut [u8]>], w: &Window| {
+                    Ok(batch.par_iter_mut().map(|(k, i, base, out)| (*k, *i, w.frame(*k).map(|f| put_deltas(out, f, &bases[*base])))).collect())
+                };
+                write_deltas(&sources[stream], items, &mut found, &name, put)?;
             }
         }
         Some(file) => {
@@ -556,22 +559,37 @@ fn flush(doc: &mut Document, pending: &mut Vec<Deferred>, bases: &[Vec<f32>], en
                 let (i, b) = w.map_err(io)?;
                 found[i] = b;
             }
+            // A window's frames are made in parallel into one buffer, kept from window to window
+            // (fresh memory per frame cost a page fault per 4 KiB), and written with one call:
+            // parallel writes to one file wait on its lock in the kernel.
+            let mut scratch: Vec<u8> = Vec::new();
             for (stream, items) in by_stream {
-                let lens: Vec<usize> = items.iter().map(|x| pending[x.1].len).collect();
-                let jobs = items.into_iter().zip(lens).map(|((k, i, base, at), len)| (k, i, base, (at, len))).collect();
-                let put = |&mut (at, len): &mut (usize, usize), frame: &[f32], base: &[f32]| {
-                    // One frame's bytes per thread, made once and kept for the thread's life
-                    // (a frame's size per thread): fresh memory per frame cost a page fault per
-                    // 4 KiB (and an mmap and munmap past the mmap threshold).
-                    thread_local!(static OUT: std::cell::RefCell<Vec<u8>> = const { std::cell::RefCell::new(Vec::new()) });
-                    OUT.with_borrow_mut(|out| {
-                        // Every byte is written by `put_deltas`: no zeroing on reuse.
-                        out.resize(len, 0);
-                        let b = put_deltas(out, frame, base);
-                        write_at(file, out, at as u64).map(|_| b).map_err(|e| format!("cannot write the decoded views: {e}"))
-                    })
+                let jobs: Vec<DeltaJob<(usize, usize)>> = items.into_iter().map(|(k, i, base, at)| (k, i, base, (at, pending[i].len))).collect();
+                let put = |batch: &mut [DeltaJob<(usize, usize)>], w: &Window| {
+                    let (Some(first), Some(last)) = (batch.first(), batch.last()) else { return Ok(Vec::new()) };
+                    let (start, end) = (first.3 .0, last.3 .0 + last.3 .1);
+                    // The views of a stream's frames follow each other (zeros between, for alignment).
+                    if batch.windows(2).any(|w| w[1].3 .0 < w[0].3 .0 + w[0].3 .1) {
+                        return Err("internal: a stream's morph targets out of order".to_string());
+                    }
+                    scratch.clear();
+                    scratch.resize(end - start, 0);
+                    let mut slices = Vec::with_capacity(batch.len());
+                    let mut rest: &mut [u8] = &mut scratch[..];
+                    let mut at = start;
+                    for &(k, i, base, (offset, len)) in batch.iter() {
+                        let (_, tail) = std::mem::take(&mut rest).split_at_mut(offset - at);
+                        let (mine, tail) = tail.split_at_mut(len);
+                        slices.push((k, i, base, mine));
+                        rest = tail;
+                        at = offset + len;
+                    }
+                    let bounds: Vec<(usize, usize, Option<Bounds>)> =
+                        slices.into_par_iter().map(|(k, i, base, out)| (k, i, w.frame(k).map(|f| put_deltas(out, f, &bases[base])))).collect();
+                    write_at(file, &scratch, start as u64).map_err(|e| format!("cannot write the decoded views: {e}"))?;
+                    Ok(bounds)
                 };
-                write_deltas(&sources[stream], jobs, bases, &mut found, &name, put)?;
+                write_deltas(&sources[stream], jobs, &mut found, &name, put)?;
             }
         }
     }
@@ -614,22 +632,35 @@ fn write_at(file: &std::fs::File, bytes: &[u8], at: u64) -> std::io::Result<()> 
     }
 }
 
-/// One morph target's view for [`write_deltas`]: (frame, index in the pending views, base, where its bytes go).
+/// One morph target's view for [`write_deltas`]: (frame, index in the pending views, base,
+/// where its bytes go).
 type DeltaJob<T> = (usize, usize, usize, T);
 
-/// One source's frames a window at a time, in order, each window's frames in parallel (a
-/// decoder that makes its frames as they are asked for never holds them all): `put` writes
-/// a frame's deltas against its base where its job says and returns their bounds, which go to
+/// A window of a source's frames, from frame `first` on, `n` floats each.
+struct Window<'w> {
+    first: usize,
+    frames: &'w [f32],
+    n: usize,
+}
+
+impl<'w> Window<'w> {
+    /// Frame `k`, or none where the window does not hold it.
+    fn frame(&self, k: usize) -> Option<&'w [f32]> {
+        k.checked_sub(self.first).and_then(|j| self.frames.get(j * self.n..(j + 1) * self.n))
+    }
+}
+
+/// One source's frames a window at a time, in order (a decoder that makes its frames as they
+/// are asked for never holds them all): `put` writes a window's batch of jobs and returns each
+/// job's (frame, view index, bounds; none for a frame the window lacks); the bounds go to
 /// `found` at the view's index.
 fn write_deltas<T: Send>(
     source: &Source,
     mut items: Vec<DeltaJob<T>>,
-    bases: &[Vec<f32>],
     found: &mut [Option<Bounds>],
     name: &str,
-    put: impl Fn(&mut T, &[f32], &[f32]) -> Result<Bounds, String> + Sync,
+    mut put: impl FnMut(&mut [DeltaJob<T>], &Window) -> Result<Vec<(usize, usize, Option<Bounds>)>, String>,
 ) -> Result<(), GltfError> {
-    use rayon::prelude::*;
     items.sort_by_key(|x| x.0);
     let n = 3 * source.frames.vertex_count();
     let mut next = 0;
@@ -637,26 +668,20 @@ fn write_deltas<T: Send>(
     let mut missing = None;
     let mut failed = None;
     let mut visit = |range: std::ops::Range<usize>, window: &[f32]| {
+        if failed.is_some() {
+            return;
+        }
         let take = items[next..].iter().take_while(|x| x.0 < range.end).count();
         let batch = &mut items[next..next + take];
         next += take;
-        let b: Vec<(usize, usize, Result<Option<Bounds>, String>)> = batch
-            .par_iter_mut()
-            .map(|(k, i, base, out)| {
-                let frame = k.checked_sub(range.start).and_then(|j| window.get(j * n..(j + 1) * n));
-                (*k, *i, frame.map(|f| put(out, f, &bases[*base])).transpose())
-            })
-            .collect();
-        for (k, i, b) in b {
-            match b {
-                Ok(b) => {
+        match put(batch, &Window { first: range.start, frames: window, n }) {
+            Ok(b) => {
+                for (k, i, b) in b {
                     missing = missing.or(b.is_none().then_some(k));
                     found[i] = b;
                 }
-                Err(e) => {
-                    failed.get_or_insert(e);
-                }
             }
+            Err(e) => failed = Some(e),
         }
     };
     source.frames.for_each_window(&mut visit).map_err(|e| GltfError::new(name, &source.path, e))?;
