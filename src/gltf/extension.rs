@@ -568,9 +568,10 @@ fn flush(doc: &mut Document, pending: &mut Vec<Deferred>, bases: &[Vec<f32>], en
                 let put = |batch: &mut [DeltaJob<(usize, usize)>], w: &Window| {
                     let (Some(first), Some(last)) = (batch.first(), batch.last()) else { return Ok(Vec::new()) };
                     let (start, end) = (first.3 .0, last.3 .0 + last.3 .1);
-                    // The views of a stream's frames follow each other (zeros between, for alignment).
-                    if batch.windows(2).any(|w| w[1].3 .0 < w[0].3 .0 + w[0].3 .1) {
-                        return Err("internal: a stream's morph targets out of order".to_string());
+                    // The views of a stream's frames follow each other, fewer than 8 bytes of zeros
+                    // between (alignment): the one write covers nothing else.
+                    if batch.windows(2).any(|w| w[1].3 .0.checked_sub(w[0].3 .0 + w[0].3 .1).map_or(true, |gap| gap >= 8)) {
+                        return Err("internal: a stream's morph targets do not follow each other".to_string());
                     }
                     scratch.clear();
                     scratch.resize(end - start, 0);
