@@ -420,10 +420,16 @@ fn params_of(quality: QualityArg) -> Params {
 }
 
 fn save(doc: &Document, path: &Path, inputs: &[&Path]) -> Result<()> {
+    refuse_inputs(path, inputs)?;
+    doc.save(path).map_err(|e| e.to_string())
+}
+
+/// An error if `path` is one of `inputs`.
+fn refuse_inputs(path: &Path, inputs: &[&Path]) -> Result<()> {
     if inputs.iter().any(|i| same_file(i, path)) {
         return Err(format!("{}: refusing to overwrite the input", path.display()));
     }
-    doc.save(path).map_err(|e| e.to_string())
+    Ok(())
 }
 
 fn same_file(a: &Path, b: &Path) -> bool {
@@ -705,9 +711,7 @@ fn run(command: Command) -> Result<()> {
         Command::Decode { input, output, deblock, no_deblock, json } => {
             let t = Instant::now();
             let mode = if no_deblock { Some(DeblockMode::Off) } else { deblock.mode() };
-            if same_file(&input, &output) {
-                return Err(format!("{}: refusing to overwrite the input", output.display()));
-            }
+            refuse_inputs(&output, &[&input])?;
             let doc = Document::load(&input).map_err(|e| e.to_string())?;
             // The frames go straight into the file's morph targets, a window at a time.
             let streams = pipeline::decode_to_file(doc, mode, &DeblockParams::default(), &output).map_err(|e| e.to_string())?;
@@ -735,9 +739,7 @@ fn run(command: Command) -> Result<()> {
         }
         Command::Roundtrip { input, output, quality, read, report, json } => {
             let params = params_of(quality);
-            if same_file(&input, &output) {
-                return Err(format!("{}: refusing to overwrite the input", output.display()));
-            }
+            refuse_inputs(&output, &[&input])?;
             // As `encode` and `decode` do it: the input's morph targets dropped once read, the
             // decoded deltas never held.
             let mut l = pipeline::load(&input, &read.options()).map_err(|e| e.to_string())?;

@@ -661,9 +661,7 @@ struct ViewsFile {
 
 impl ViewsFile {
     fn create(output: &Path) -> Result<ViewsFile, Error> {
-        let dir = output.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-        let fname = output.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        let path = dir.join(format!(".{fname}.{}.views.tmp", std::process::id()));
+        let path = gltf::temporary_beside(output, "views.tmp");
         let file = std::fs::OpenOptions::new()
             .read(true)
             .write(true)

@@ -504,16 +504,7 @@ fn flush(doc: &mut Document, pending: &mut Vec<Deferred>, bases: &[Vec<f32>], en
                 grown[..buf.len()].copy_from_slice(buf);
                 *buf = grown;
             }
-            let mut slices = Vec::with_capacity(pending.len());
-            let mut rest: &mut [u8] = &mut buf[..];
-            let mut at = 0;
-            for d in pending.iter() {
-                let (_, tail) = std::mem::take(&mut rest).split_at_mut(d.offset - at);
-                let (mine, tail) = tail.split_at_mut(d.len);
-                slices.push(mine);
-                rest = tail;
-                at = d.offset + d.len;
-            }
+            let slices = split_views(&mut buf[..], 0, pending.iter().map(|d| (d.offset, d.len)));
             // The views from memory, in parallel; the deltas apart, per source.
             let mut direct = Vec::new();
             let mut by_stream: BTreeMap<usize, Vec<DeltaJob<&mut [u8]>>> = BTreeMap::new();
@@ -575,18 +566,12 @@ fn flush(doc: &mut Document, pending: &mut Vec<Deferred>, bases: &[Vec<f32>], en
                     }
                     scratch.clear();
                     scratch.resize(end - start, 0);
-                    let mut slices = Vec::with_capacity(batch.len());
-                    let mut rest: &mut [u8] = &mut scratch[..];
-                    let mut at = start;
-                    for &(k, i, base, (offset, len)) in batch.iter() {
-                        let (_, tail) = std::mem::take(&mut rest).split_at_mut(offset - at);
-                        let (mine, tail) = tail.split_at_mut(len);
-                        slices.push((k, i, base, mine));
-                        rest = tail;
-                        at = offset + len;
-                    }
-                    let bounds: Vec<(usize, usize, Option<Bounds>)> =
-                        slices.into_par_iter().map(|(k, i, base, out)| (k, i, w.frame(k).map(|f| put_deltas(out, f, &bases[base])))).collect();
+                    let slices = split_views(&mut scratch[..], start, batch.iter().map(|x| x.3));
+                    let bounds: Vec<(usize, usize, Option<Bounds>)> = batch
+                        .par_iter()
+                        .zip(slices)
+                        .map(|(&(k, i, base, _), out)| (k, i, w.frame(k).map(|f| put_deltas(out, f, &bases[base]))))
+                        .collect();
                     write_at(file, &scratch, start as u64).map_err(|e| format!("cannot write the decoded views: {e}"))?;
                     Ok(bounds)
                 };
@@ -603,6 +588,22 @@ fn flush(doc: &mut Document, pending: &mut Vec<Deferred>, bases: &[Vec<f32>], en
     }
     pending.clear();
     Ok(())
+}
+
+/// The disjoint parts of `buf` (which starts at offset `start`) that `views` name, as (offset,
+/// length) in increasing order: each view's bytes, to be written in parallel.
+fn split_views(buf: &mut [u8], start: usize, views: impl Iterator<Item = (usize, usize)>) -> Vec<&mut [u8]> {
+    let mut slices = Vec::new();
+    let mut rest = buf;
+    let mut at = start;
+    for (offset, len) in views {
+        let (_, tail) = std::mem::take(&mut rest).split_at_mut(offset - at);
+        let (mine, tail) = tail.split_at_mut(len);
+        slices.push(mine);
+        rest = tail;
+        at = offset + len;
+    }
+    slices
 }
 
 /// Writes `bytes` at offset `at` of `file`, leaving its cursor alone where the platform can

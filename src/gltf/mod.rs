@@ -772,6 +772,14 @@ fn copy_from_start<W: std::io::Write + ?Sized>(from: &mut std::fs::File, len: us
     }
 }
 
+/// A temporary file's name beside `path`, in its directory (so that a rename is atomic and a
+/// copy stays on its file system): `.NAME.PID.KIND`.
+pub(crate) fn temporary_beside(path: &Path, kind: &str) -> PathBuf {
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let fname = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    dir.join(format!(".{fname}.{}.{kind}", std::process::id()))
+}
+
 /// Writes `path` atomically: `write` fills a temporary file in the same directory, which is
 /// then renamed to `path`; on any error the temporary file is removed and `path` untouched.
 fn write_atomically(
@@ -780,9 +788,7 @@ fn write_atomically(
 ) -> Result<(), GltfError> {
     use std::io::Write as _;
     let shown = path.display().to_string();
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let fname = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = dir.join(format!(".{fname}.{}.tmp", std::process::id()));
+    let tmp = temporary_beside(path, "tmp");
     let io = |e: std::io::Error| GltfError::new(&shown, "", format!("cannot write: {e}"));
     let written = (|| -> Result<(), GltfError> {
         let file = std::fs::File::create(&tmp).map_err(io)?;
