@@ -416,18 +416,22 @@ impl Analysis<'_, '_> {
             // fine trial), recorded in order, then coded once the segment's are all known: 1.2's
             // mixing flags, which come first, are chosen from them.
             let mut geometry = SegmentGeometry::new(&conn.predictors, labels, &bases, &steps, &p.parallelograms);
-            // The fit needs a cluster's feature vectors together: all of them, unquantised
-            // (V × N values, a fraction of the frames), instead of a block at a time.
+            // The fit needs a cluster's feature vectors together: all of them (V × N values),
+            // instead of a block at a time. Each cluster's are quantised as soon as they are
+            // fitted: kept in f64 they were pcow's heap peak (7.9 MB beside 7.1 of frames).
             let fitted = (params.edge_fit_weight > 0.0).then(|| {
                 let edges = cluster_edges(conn, labels, &self.members);
                 // One cluster at a time (the fit is parallel inside): two at once held two
                 // clusters' trajectory-space buffers, crane's rate control 62 → 72 MiB.
-                let per_cluster: Vec<Vec<f64>> = self
+                let per_cluster: Vec<Vec<i32>> = self
                     .members
                     .iter()
                     .zip(&edges)
-                    .zip(&bases)
-                    .map(|((m, e), b)| fit::fit_features(p.cluster_frames(m, range.clone()), dim, e, b, params.edge_fit_weight))
+                    .zip(bases.iter().zip(&steps))
+                    .map(|((m, e), (b, &step))| {
+                        let fitted = fit::fit_features(p.cluster_frames(m, range.clone()), dim, e, b, params.edge_fit_weight);
+                        fitted.iter().map(|&c| features::quantise(c / step)).collect()
+                    })
                     .collect();
                 (per_cluster, member_slots(&self.members, coded))
             });
@@ -443,8 +447,7 @@ impl Analysis<'_, '_> {
                         if let Some((per_cluster, slot)) = &fitted {
                             let nb = b.projector.nrows();
                             let i = slot[kk] as usize;
-                            let c = &per_cluster[labels[kk] as usize][i * nb..(i + 1) * nb];
-                            return c.iter().map(|&c| features::quantise(c / step)).collect();
+                            return per_cluster[labels[kk] as usize][i * nb..(i + 1) * nb].to_vec();
                         }
                         let t: Vec<f64> = range.clone().flat_map(|fr| anim.position(fr, source[kk])).map(|x| x as f64).collect();
                         (0..b.projector.nrows())

@@ -511,9 +511,10 @@ fn principal_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize) -> (Ve
         let vecs = DMatrix::from_fn(dim, vals.len(), |d, j| eig.eigenvectors[(d, order[j])]);
         (vals, vecs)
     } else {
-        // Sᵀ (D × n, column r the centred row r), made once: SSᵀ and Sᵀu read it.
-        let st = DMatrix::from_fn(dim, n, |d, r| rows[r * dim + d] as f64 - mean[d]);
-        let g = gram(&st);
+        // Sᵀ (D × n, column r the centred row r) only for SSᵀ: held through the eigen-
+        // decomposition it was twice the rows in f64 beside it, two clusters' at pcow's
+        // one-shot peak. Sᵀu is summed from the rows.
+        let g = gram(&DMatrix::from_fn(dim, n, |d, r| rows[r * dim + d] as f64 - mean[d]));
         let eig = SymmetricEigen::new(g);
         let order = descending(&eig.eigenvalues);
         let mut vals = Vec::new();
@@ -525,12 +526,13 @@ fn principal_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize) -> (Ve
             if lambda <= RANK_TOLERANCE * top.max(1e-300) {
                 break;
             }
-            let u = eig.eigenvectors.column(i);
-            let v = DVector::from_fn(dim, |d, _| (0..n).fold(0.0, |acc, r| acc + st[(d, r)] * u[r]));
+            let v = centred_product(rows, mean, eig.eigenvectors.column(i).as_slice());
             let Some(v) = orthonormal_to(&cols, v) else { break };
             vals.push(lambda);
             cols.push(v);
         }
+        // The n × n eigenvectors go before the columns are copied into one matrix.
+        drop(eig);
         let vecs = if cols.is_empty() { DMatrix::zeros(dim, 0) } else { DMatrix::from_columns(&cols) };
         (vals, vecs)
     };
@@ -599,15 +601,10 @@ fn small_metric_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize, edg
         let y = eig.eigenvectors.column(i);
         let x: Vec<f64> = (0..n).map(|row| (0..=row).map(|k| r[k * n + row] * y[k]).sum()).collect();
         // Sᵀx from the rows (S is not held beside the n × n matrices).
-        let mut v = DVector::zeros(dim);
-        for (row, &xc) in rows.chunks_exact(dim).zip(&x) {
-            for ((o, &value), &m) in v.iter_mut().zip(row).zip(mean) {
-                *o += (value as f64 - m) * xc;
-            }
-        }
-        let Some(v) = orthonormal_to(&cols, v) else { break };
+        let Some(v) = orthonormal_to(&cols, centred_product(rows, mean, &x)) else { break };
         cols.push(v);
     }
+    drop((eig, r));
     if cols.is_empty() { DMatrix::zeros(dim, 0) } else { DMatrix::from_columns(&cols) }
 }
 
@@ -645,6 +642,18 @@ fn gram(m: &DMatrix<f64>) -> DMatrix<f64> {
     let mut upper = upper_zeros(m.ncols());
     add_gram(&mut upper, m.as_slice(), m.nrows());
     mirror(upper)
+}
+
+/// Sᵀx (length D) for S the rows centred on `mean`: each value summed over the rows in order.
+fn centred_product(rows: &[f32], mean: &[f64], x: &[f64]) -> DVector<f64> {
+    // A slice, not the vector's own iterator (a strided one, which the loop did not vectorise).
+    let mut v = vec![0f64; mean.len()];
+    for (row, &xr) in rows.chunks_exact(mean.len()).zip(x) {
+        for ((o, &value), &m) in v.iter_mut().zip(row).zip(mean) {
+            *o += (value as f64 - m) * xr;
+        }
+    }
+    DVector::from_vec(v)
 }
 
 /// SᵀS for S the rows (n × D, row-major) centred on `mean`: the rows are taken
@@ -969,5 +978,16 @@ mod tests {
         let mean = mean_trajectory(&rows, dim);
         let s = centred(&rows, dim, &mean);
         assert_eq!(gram_of_rows(&rows, dim, &mean), gram(&s));
+    }
+
+    #[test]
+    fn the_product_with_the_rows_is_that_of_s_in_f64() {
+        let (n, dim) = (29, 60);
+        let rows = noisy_rows(n, dim);
+        let mean = mean_trajectory(&rows, dim);
+        let st = centred(&rows, dim, &mean).transpose();
+        let x: Vec<f64> = (0..n).map(|r| (r as f64 * 0.37).sin()).collect();
+        let by_fold = DVector::from_fn(dim, |d, _| (0..n).fold(0.0, |acc, r| acc + st[(d, r)] * x[r]));
+        assert_eq!(centred_product(&rows, &mean, &x), by_fold);
     }
 }
