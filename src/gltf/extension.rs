@@ -521,7 +521,7 @@ fn flush(doc: &mut Document, pending: &mut Vec<Deferred>, bases: &[Vec<f32>], en
             for (stream, items) in by_stream {
                 // Each frame's deltas straight into its place in buffer 0, the window's in parallel.
                 let put = |batch: &mut [DeltaJob<&mut [u8]>], w: &Window| {
-                    Ok(batch.par_iter_mut().map(|(k, i, base, out)| (*k, *i, w.frame(*k).map(|f| put_deltas(out, f, &bases[*base])))).collect())
+                    Ok(put_batch(batch.par_iter_mut().map(|(k, i, base, out)| (*k, *i, *base, &mut **out)), w, bases))
                 };
                 write_deltas(&sources[stream], items, &mut found, &name, put)?;
             }
@@ -531,10 +531,11 @@ fn flush(doc: &mut Document, pending: &mut Vec<Deferred>, bases: &[Vec<f32>], en
             let io = |e: std::io::Error| GltfError::new(&name, "", format!("cannot write the decoded views: {e}"));
             file.set_len((end.max(held) - held) as u64).map_err(io)?;
             let mut direct = Vec::new();
-            let mut by_stream: BTreeMap<usize, Vec<DeltaJob<usize>>> = BTreeMap::new();
+            // Each job's place in the file: (offset, length).
+            let mut by_stream: BTreeMap<usize, Vec<DeltaJob<(usize, usize)>>> = BTreeMap::new();
             for (i, d) in pending.iter().enumerate() {
                 match d.data {
-                    Data::Deltas { stream, frame, base } => by_stream.entry(stream).or_default().push((frame, i, base, d.offset - held)),
+                    Data::Deltas { stream, frame, base } => by_stream.entry(stream).or_default().push((frame, i, base, (d.offset - held, d.len))),
                     _ => direct.push(i),
                 }
             }
@@ -554,8 +555,7 @@ fn flush(doc: &mut Document, pending: &mut Vec<Deferred>, bases: &[Vec<f32>], en
             // (fresh memory per frame cost a page fault per 4 KiB), and written with one call:
             // parallel writes to one file wait on its lock in the kernel.
             let mut scratch: Vec<u8> = Vec::new();
-            for (stream, items) in by_stream {
-                let jobs: Vec<DeltaJob<(usize, usize)>> = items.into_iter().map(|(k, i, base, at)| (k, i, base, (at, pending[i].len))).collect();
+            for (stream, jobs) in by_stream {
                 let put = |batch: &mut [DeltaJob<(usize, usize)>], w: &Window| {
                     let (Some(first), Some(last)) = (batch.first(), batch.last()) else { return Ok(Vec::new()) };
                     let (start, end) = (first.3 .0, last.3 .0 + last.3 .1);
@@ -567,11 +567,7 @@ fn flush(doc: &mut Document, pending: &mut Vec<Deferred>, bases: &[Vec<f32>], en
                     scratch.clear();
                     scratch.resize(end - start, 0);
                     let slices = split_views(&mut scratch[..], start, batch.iter().map(|x| x.3));
-                    let bounds: Vec<(usize, usize, Option<Bounds>)> = batch
-                        .par_iter()
-                        .zip(slices)
-                        .map(|(&(k, i, base, _), out)| (k, i, w.frame(k).map(|f| put_deltas(out, f, &bases[base]))))
-                        .collect();
+                    let bounds = put_batch(batch.par_iter().zip(slices).map(|(&(k, i, base, _), out)| (k, i, base, out)), w, bases);
                     write_at(file, &scratch, start as u64).map_err(|e| format!("cannot write the decoded views: {e}"))?;
                     Ok(bounds)
                 };
@@ -588,6 +584,18 @@ fn flush(doc: &mut Document, pending: &mut Vec<Deferred>, bases: &[Vec<f32>], en
     }
     pending.clear();
     Ok(())
+}
+
+/// A window's delta jobs (frame, view index, base, the view's bytes), each frame's deltas
+/// against its base written in parallel: (frame, view index, bounds; none for a frame the
+/// window lacks), as [`write_deltas`]' `put` returns them.
+fn put_batch<'a>(
+    jobs: impl rayon::iter::IndexedParallelIterator<Item = (usize, usize, usize, &'a mut [u8])>,
+    w: &Window,
+    bases: &[Vec<f32>],
+) -> Vec<(usize, usize, Option<Bounds>)> {
+    use rayon::prelude::*;
+    jobs.map(|(k, i, base, out)| (k, i, w.frame(k).map(|f| put_deltas(out, f, &bases[base])))).collect()
 }
 
 /// The disjoint parts of `buf` (which starts at offset `start`) that `views` name, as (offset,
