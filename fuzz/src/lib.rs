@@ -1,6 +1,6 @@
 //! What each fuzz target checks, as plain functions of the input bytes: a violated property
 //! panics (libFuzzer records the input as a crash). The crate's integration tests include this
-//! file by path (`tests/hostile_fuzz.rs`) and replay the committed corpus and every kept crash
+//! file by path (`tests/integration/hostile_fuzz.rs`) and replay the committed corpus and every kept crash
 //! input through the same functions, so a fixed crash stays fixed without nightly.
 //!
 //! Uses only the `coddyac` library.

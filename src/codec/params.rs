@@ -75,7 +75,7 @@ pub const MAX_EDGE_METRIC: f64 = 1000.0;
 /// crane at its rate-controlled settings: 4.5% smaller at the same STED, 1, 2, 6, 10 and 16
 /// gain less). The presets keep the paper's plain PCA: at the same PCA error the metric
 /// spends more bytes for a lower STED, and its largest errors can be larger (0.25 against
-/// 0.17 on `tests/hostile_geometry.rs`'s degenerate grid).
+/// 0.17 on `tests/integration/hostile_geometry.rs`'s degenerate grid).
 pub const DEFAULT_EDGE_METRIC: f64 = 4.0;
 
 /// The largest [`Params::edge_fit_weight`].

@@ -102,7 +102,7 @@ pub struct EdgeMetric {
     /// summed edge weights, so that it counts as much as a row with edges (a vertex in no
     /// triangle, or whose neighbours are all in other clusters, would otherwise be left to
     /// a basis that serves the others: twice the error of the plain PCA in
-    /// `tests/hostile_geometry.rs`).
+    /// `tests/integration/hostile_geometry.rs`).
     lone: f64,
 }
 

@@ -606,7 +606,7 @@ def decode(s, log):
 def checksum(out):
     """FNV-1a 64 over the float32 bits of the positions (frame by frame, vertex, x y z), the
     triangle indices and the per-vertex labels, each as a little-endian u32: the function of
-    the reference's golden-stream test (tests/golden.rs)."""
+    the reference's golden-stream test (tests/integration/golden.rs)."""
     h = 0xcbf29ce484222325
     def words():
         for fr in out["positions"]:

@@ -5,7 +5,7 @@
 //! bounding-box diagonal (three sums base + Σ wᵢ·Δᵢ in double, we read float32 accessors). The
 //! neighbouring frame must differ by far more, so a wrong key time cannot pass.
 
-mod support;
+use crate::support;
 
 use coddyac::codec::{Params, Quality};
 use coddyac::deblock::DeblockParams;

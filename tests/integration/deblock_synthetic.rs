@@ -425,7 +425,7 @@ fn degenerate_inputs_behave() {
 #[test]
 fn timing_10k_vertices() {
     // 100 × 100 grid, 16 clusters, each perturbed per frame. Run in release for the figure:
-    // cargo test --release --test deblock_synthetic timing -- --nocapture
+    // cargo test --release --test integration deblock_synthetic::timing -- --nocapture
     let (g, labels, _, decoded) = jittered_animation(100, 8, 4, 5);
     let v = g.n * g.n;
     let topo_start = std::time::Instant::now();

@@ -4,7 +4,7 @@
 //! document keeps everything we do not replace; bad streams give errors, not panics; the
 //! output bytes do not depend on the thread count.
 
-mod support;
+use crate::support;
 
 use coddyac::codec::{Params, Quality};
 use coddyac::deblock::DeblockParams;

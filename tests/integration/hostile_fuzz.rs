@@ -1,10 +1,10 @@
 //! The fuzz targets' checks (fuzz/src/lib.rs) on the committed corpus and on every crash input
 //! kept in tests/fuzz_regressions/<target>/, so fixed crashes stay fixed on stable Rust.
-//! `cargo test --release --test hostile_fuzz -- --ignored write_corpus` regenerates the seeds.
+//! `cargo test --release --test integration hostile_fuzz::write_corpus -- --ignored` regenerates the seeds.
 
-#[path = "../fuzz/src/lib.rs"]
+#[path = "../../fuzz/src/lib.rs"]
 mod checks;
-mod support;
+use crate::support;
 
 use coddyac::animation::{Animation, Source};
 use coddyac::codec::{self, Params};

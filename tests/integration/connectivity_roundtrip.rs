@@ -1,7 +1,7 @@
 //! Round trips of Edgebreaker connectivity coding on synthetic meshes, truncation and
 //! corruption robustness.
 
-mod connectivity_common;
+use crate::connectivity_common;
 
 use coddyac::codec::connectivity::{decode, ConnectivityError, Limits, Predictor};
 use coddyac::codec::entropy::{IntModel, RangeDecoder, RangeEncoder};

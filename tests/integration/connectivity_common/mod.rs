@@ -1,5 +1,4 @@
 //! Helpers shared by the connectivity tests: round trip and structural checks.
-#![allow(dead_code)]
 
 use std::collections::{HashMap, HashSet};
 

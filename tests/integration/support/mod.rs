@@ -1,10 +1,9 @@
 //! Shared helpers for integration tests: where the real data is, and the external glTF tools
 //! (Khronos glTF-Validator via Node, tinygltf via a small C++ checker) that judge our files.
 //!
-//! Include from a test file with `mod support;`. The tools are installed by `bash setup.sh`;
+//! Declared once in `tests/integration/main.rs`; a test module takes it with `use crate::support;`. The tools are installed by `bash setup.sh`;
 //! CI always runs it first, so a missing tool is a set-up error and the helpers panic with a
 //! message saying so, rather than skipping silently.
-#![allow(dead_code)] // each test binary uses its own subset of these helpers
 
 use std::fmt;
 use std::io::Read;
@@ -97,11 +96,6 @@ impl ValidatorReport {
     /// Issues of the given severity (0 error, 1 warning, 2 info, 3 hint).
     pub fn issues_of(&self, severity: u8) -> impl Iterator<Item = &ValidatorIssue> {
         self.issues.iter().filter(move |i| i.severity == severity)
-    }
-
-    /// Whether some issue has this code (e.g. `"ACCESSOR_TOO_LONG"`).
-    pub fn has_code(&self, code: &str) -> bool {
-        self.issues.iter().any(|i| i.code == code)
     }
 
     /// The error issues, one per line, for assertion messages.

@@ -1,7 +1,7 @@
 //! Timing of STED on real animations at the sizes the project meets:
-//! `cargo test --release --test metrics_bench -- --ignored --nocapture`.
+//! `cargo test --release --test integration metrics_bench -- --ignored --nocapture`.
 
-mod metrics_common;
+use crate::metrics_common;
 
 use std::time::Instant;
 

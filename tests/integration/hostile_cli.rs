@@ -3,7 +3,7 @@
 //! 2 usage); a failed run leaves no output file and does not touch its input; the same input and
 //! options give the same bytes with 1 and 2 threads.
 
-mod support;
+use crate::support;
 
 use coddyac::codec;
 use coddyac::deblock::DeblockParams;

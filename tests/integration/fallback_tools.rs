@@ -4,7 +4,7 @@
 //! are the input's frames bit for bit; and our decoder gives from a fallback file exactly what
 //! it gives from the same stream without the fallback data.
 
-mod support;
+use crate::support;
 
 use coddyac::codec::{Params, Quality};
 use coddyac::deblock::DeblockParams;

@@ -1,7 +1,7 @@
 //! The metrics against independent, straight-from-the-definition implementations
-//! (tests/metrics_common), on random small animations, generated samples and real data.
+//! (tests/integration/metrics_common), on random small animations, generated samples and real data.
 
-mod metrics_common;
+use crate::metrics_common;
 
 use coddyac::animation::{Animation, Source};
 use coddyac::metrics::{kg, sted, vertex_error, MetricsError, StedContext, StedParams};

@@ -1,6 +1,5 @@
 //! Helpers shared by the metrics tests: reading the per-frame real data (there is no
 //! glTF reader in the crate yet), an independent naive STED, and a small PRNG.
-#![allow(dead_code)]
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::PathBuf;

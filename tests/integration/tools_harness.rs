@@ -1,6 +1,6 @@
 //! Tests of the external-tools harness itself: the Khronos validator and the tinygltf checker
 //! must judge real files correctly before other tests rely on their verdicts.
-mod support;
+use crate::support;
 
 use base64::Engine as _;
 use serde_json::json;

@@ -1,7 +1,7 @@
 //! Connectivity round trips on the real meshes of `../shared/data`, with the bit rates
 //! (run with `--nocapture` to see them; `--release` for meaningful times).
 
-mod connectivity_common;
+use crate::connectivity_common;
 
 use std::path::Path;
 use std::time::Instant;

@@ -1,7 +1,7 @@
 //! The `coddyac` command: every subcommand on a generated sample, outputs judged by the Khronos
 //! validator, JSON outputs parsed, and the exit codes of the failure cases.
 
-mod support;
+use crate::support;
 
 use serde_json::Value;
 use std::path::Path;

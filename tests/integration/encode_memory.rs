@@ -3,7 +3,7 @@
 //! the default decoded frames, and drops the input's morph-target data once read; these tests
 //! check that the file stays the one the full path writes, and bound the command's peak.
 
-mod support;
+use crate::support;
 
 use coddyac::codec::{self, Params};
 use coddyac::deblock::DeblockParams;

@@ -3,7 +3,7 @@
 //! decoding gives the same bits with 1 and 2 threads, on segmented clips too.
 //! No timing thresholds: speed is measured by benchmarks, not asserted.
 
-mod support;
+use crate::support;
 
 use coddyac::codec::{self, Params};
 use coddyac::deblock::DeblockParams;

@@ -2,7 +2,7 @@
 //! every codec family, the charts decode, a missing tool is said plainly, and the Draco vertex
 //! correspondence is exact enough that a fine quantisation measures as a tiny error.
 
-mod support;
+use crate::support;
 
 use coddyac::compare::{self, Options, Tools};
 use std::path::Path;

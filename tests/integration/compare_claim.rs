@@ -3,7 +3,7 @@
 //! (every frame its own mesh, bytes summed) and at least 4 times smaller than gltfpack `-cc`
 //! (its smallest file at that STED; its finest setting if none reaches it).
 
-mod support;
+use crate::support;
 
 use coddyac::compare::{self, Options};
 

@@ -2,7 +2,7 @@
 //! its target when measured independently from the written file, the search is
 //! reproducible, and a target that cannot be met says the nearest reachable value.
 
-mod support;
+use crate::support;
 
 use coddyac::codec::rate::{self, RateError, RateOptions, Target};
 use coddyac::codec::{self, Params};

@@ -1,7 +1,7 @@
 //! The software rasteriser and `coddyac render`: size, coverage, colours, determinism, errors.
 #![cfg(feature = "tool")]
 
-mod support;
+use crate::support;
 
 use coddyac::codec::Params;
 use coddyac::render::{self, Camera, ColorBy, Coloring, RenderError, RenderRequest, BACKGROUND};

@@ -2,7 +2,7 @@
 //! save, and the outputs are judged by the Khronos validator and by tinygltf, against our own
 //! reader of the output and against the frames read from the input.
 
-mod support;
+use crate::support;
 
 use coddyac::gltf::{find_animations, read_animation, AnimationRef, Document, Layout, ReadOptions};
 use coddyac::pipeline;

@@ -3,7 +3,7 @@
 //! all its data, decode to the plain encoding's frames moved by the same permutation, and
 //! cost less (the order map becomes the identity). External tools judge the files.
 
-mod support;
+use crate::support;
 
 use coddyac::codec::order::{coding_order, inverse, permute};
 use coddyac::codec::{Params, Quality};
