@@ -426,17 +426,10 @@ fn save(doc: &Document, path: &Path, inputs: &[&Path]) -> Result<()> {
 
 /// An error if `path` is one of `inputs`.
 fn refuse_inputs(path: &Path, inputs: &[&Path]) -> Result<()> {
-    if inputs.iter().any(|i| same_file(i, path)) {
+    if inputs.iter().any(|i| coddyac::gltf::same_file(i, path)) {
         return Err(format!("{}: refusing to overwrite the input", path.display()));
     }
     Ok(())
-}
-
-fn same_file(a: &Path, b: &Path) -> bool {
-    match (a.canonicalize(), b.canonicalize()) {
-        (Ok(x), Ok(y)) => x == y,
-        _ => false,
-    }
 }
 
 fn write_report(path: &Path, value: &serde_json::Value) -> Result<()> {

@@ -26,6 +26,16 @@ pub use accessor::{read_accessor_f32, read_accessor_u32, AccessorData};
 pub use read::{find_animations, read_animation, AnimationRef, Layout, ReadOptions};
 pub use write::{document_from_animation, per_frame_room, per_frame_room_with, write_per_frame, write_per_frame_with};
 
+/// Whether `a` and `b` name the same file: their canonical paths are equal, or, where either
+/// cannot be resolved (an output not written yet), the paths as given. The one check behind
+/// every "refusing to overwrite the input".
+pub fn same_file(a: &Path, b: &Path) -> bool {
+    match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
+        (Ok(x), Ok(y)) => x == y,
+        _ => a == b,
+    }
+}
+
 use base64::Engine as _;
 use serde_json::{json, Map, Value};
 use std::collections::{BTreeMap, BTreeSet, HashMap};
@@ -494,11 +504,7 @@ impl Document {
             _ => return Err(GltfError::new(&shown, "", "output must end in .glb or .gltf")),
         };
         if let Some(src) = &self.path {
-            let same = match (std::fs::canonicalize(src), std::fs::canonicalize(path)) {
-                (Ok(a), Ok(b)) => a == b,
-                _ => src == path,
-            };
-            if same {
+            if same_file(src, path) {
                 return Err(GltfError::new(&shown, "", "refusing to overwrite the input file"));
             }
         }

@@ -225,25 +225,38 @@ impl<'a> StedContext<'a> {
     fn spatial_sum(&self, f: usize, decoded: &[f32]) -> f64 {
         let orig = self.original_frame(f);
         // Original edge lengths l_e(f) and, per edge, ed_e = (l_e − l̃_e) / l_e (0 where l_e = 0).
-        let (lens, ed): (Vec<f64>, Vec<f64>) = self
+        // (l_e, ed_e) side by side: each neighbourhood reads both of an edge at once.
+        let len_ed: Vec<[f64; 2]> = self
             .edges
             .iter()
             .map(|e| {
                 let l = edge_length(orig, &self.representative, e);
-                (l, if l > 0.0 { (l - edge_length(decoded, &self.representative, e)) / l } else { 0.0 })
+                [l, if l > 0.0 { (l - edge_length(decoded, &self.representative, e)) / l } else { 0.0 }]
             })
-            .unzip();
+            .collect();
         let mut total = 0.0;
         for v in 0..self.representative.len() {
             let nbr = &self.nbr_edges[self.nbr_start[v]..self.nbr_start[v + 1]];
-            let l_sum: f64 = nbr.iter().map(|&e| lens[e as usize]).sum();
+            // Σ l_e and Σ l_e·ed_e in one pass, each in edge order: the bits of the `sum()`s
+            // these loops replace (whose start, −0 rather than +0, could only change the sign of
+            // a zero sum, which the result never sees).
+            let (mut l_sum, mut led_sum) = (0.0f64, 0.0f64);
+            for &e in nbr {
+                let [l, d] = len_ed[e as usize];
+                l_sum += l;
+                led_sum += l * d;
+            }
             if l_sum == 0.0 {
                 continue; // no edge of positive length: no spread
             }
-            let mu = nbr.iter().map(|&e| lens[e as usize] * ed[e as usize]).sum::<f64>() / l_sum;
+            let mu = led_sum / l_sum;
             // Edges with l_e = 0 have weight 0, which is the l_e > 0 restriction.
-            let var = nbr.iter().map(|&e| lens[e as usize] * (ed[e as usize] - mu).powi(2)).sum::<f64>() / l_sum;
-            total += var.sqrt();
+            let mut var = 0.0f64;
+            for &e in nbr {
+                let [l, d] = len_ed[e as usize];
+                var += l * (d - mu).powi(2);
+            }
+            total += (var / l_sum).sqrt();
         }
         total
     }
@@ -319,14 +332,19 @@ fn edge_length(frame: &[f32], representative: &[u32], e: &[u32; 2]) -> f64 {
 
 /// The unique undirected edges of a triangle list (edges of a repeated vertex skipped).
 fn unique_edges(triangles: &[[u32; 3]]) -> Vec<[u32; 2]> {
-    let mut edges: Vec<[u32; 2]> = triangles
-        .iter()
-        .flat_map(|t| [[t[0], t[1]], [t[1], t[2]], [t[2], t[0]]])
-        .filter(|e| e[0] != e[1])
-        .map(|e| [e[0].min(e[1]), e[0].max(e[1])])
-        .collect();
+    // Sized for every corner's edge up front (a growing Vec doubles past it), and shrunk to the
+    // unique ones after: the context holds this list for as long as it scores.
+    let mut edges: Vec<[u32; 2]> = Vec::with_capacity(3 * triangles.len());
+    edges.extend(
+        triangles
+            .iter()
+            .flat_map(|t| [[t[0], t[1]], [t[1], t[2]], [t[2], t[0]]])
+            .filter(|e| e[0] != e[1])
+            .map(|e| [e[0].min(e[1]), e[0].max(e[1])]),
+    );
     edges.sort_unstable();
     edges.dedup();
+    edges.shrink_to_fit();
     edges
 }
 
@@ -385,6 +403,8 @@ fn neighbourhoods(vertices: usize, edges: &[[u32; 2]], width: usize) -> (Vec<usi
         nbr_edges.extend_from_slice(&local);
         nbr_start.push(nbr_edges.len());
     }
+    // Grown by doubling, up to twice its length: held as long as the context.
+    nbr_edges.shrink_to_fit();
     (nbr_start, nbr_edges)
 }
 

@@ -163,7 +163,12 @@ pub fn encode(
         prev0 = c64[0];
         e.builder.conn.triangles.push(c);
     }
-    Ok(Encoded { connectivity: e.builder.conn, source_vertex: e.source_vertex, symbol_counts: e.symbol_counts })
+    // Grown by doubling during the traversal; the encoder holds them to the end.
+    let mut conn = e.builder.conn;
+    conn.input_vertex.shrink_to_fit();
+    conn.predictors.shrink_to_fit();
+    conn.triangles.shrink_to_fit();
+    Ok(Encoded { connectivity: conn, source_vertex: e.source_vertex, symbol_counts: e.symbol_counts })
 }
 
 impl Encoder<'_> {
