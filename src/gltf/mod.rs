@@ -26,6 +26,11 @@ pub use accessor::{read_accessor_f32, read_accessor_u32, AccessorData};
 pub use read::{find_animations, read_animation, AnimationRef, Layout, ReadOptions};
 pub use write::{document_from_animation, per_frame_room, per_frame_room_with, write_per_frame, write_per_frame_with};
 
+use base64::Engine as _;
+use serde_json::{json, Map, Value};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::path::{Path, PathBuf};
+
 /// Whether `a` and `b` name the same file: their canonical paths are equal, or, where either
 /// cannot be resolved (an output not written yet), the paths as given. The one check behind
 /// every "refusing to overwrite the input".
@@ -35,11 +40,6 @@ pub fn same_file(a: &Path, b: &Path) -> bool {
         _ => a == b,
     }
 }
-
-use base64::Engine as _;
-use serde_json::{json, Map, Value};
-use std::collections::{BTreeMap, BTreeSet, HashMap};
-use std::path::{Path, PathBuf};
 
 /// An error of the glTF layer: the file, the JSON path inside it and what is wrong.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -932,6 +932,19 @@ fn visit_view_refs(json: &mut Value, f: &mut dyn FnMut(&mut Value)) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn same_file_sees_through_spellings_and_needs_no_output_yet() {
+        let dir = tempfile::tempdir().unwrap();
+        let input = dir.path().join("in.glb");
+        std::fs::write(&input, b"x").unwrap();
+        let other = dir.path().join(".").join("sub").join("..").join("in.glb");
+        std::fs::create_dir(dir.path().join("sub")).unwrap();
+        assert!(same_file(&input, &other));
+        let missing = dir.path().join("out.glb");
+        assert!(!same_file(&input, &missing));
+        assert!(same_file(&missing, &missing), "an output not written yet, named twice");
+    }
 
     #[test]
     fn percent_decoding() {
