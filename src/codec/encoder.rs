@@ -443,12 +443,12 @@ impl Analysis<'_, '_> {
                             return Vec::new();
                         }
                         let b = &bases[labels[kk] as usize];
-                        let step = steps[labels[kk] as usize];
                         if let Some((per_cluster, slot)) = &fitted {
                             let nb = b.projector.nrows();
                             let i = slot[kk] as usize;
                             return per_cluster[labels[kk] as usize][i * nb..(i + 1) * nb].to_vec();
                         }
+                        let step = steps[labels[kk] as usize];
                         let t: Vec<f64> = range.clone().flat_map(|fr| anim.position(fr, source[kk])).map(|x| x as f64).collect();
                         (0..b.projector.nrows())
                             .map(|j| {

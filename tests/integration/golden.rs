@@ -2,21 +2,9 @@
 
 use coddyac::codec;
 
-/// FNV-1a over the bits of the decoded positions, the triangles and the labels
-/// (the same function as `examples/make_golden.rs`).
-fn checksum(d: &codec::Decoded) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    let mut eat = |x: u32| {
-        for b in x.to_le_bytes() {
-            h ^= b as u64;
-            h = h.wrapping_mul(0x0100_0000_01b3);
-        }
-    };
-    d.animation.positions.iter().for_each(|p| eat(p.to_bits()));
-    d.animation.triangles.iter().flatten().for_each(|&i| eat(i));
-    d.labels.iter().for_each(|&l| eat(l));
-    h
-}
+#[path = "../golden/checksum.rs"]
+mod golden_checksum;
+use golden_checksum::checksum;
 
 fn decode_golden(name: &str) -> codec::Decoded {
     let bytes = std::fs::read(format!("{}/tests/golden/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap();
