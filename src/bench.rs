@@ -254,16 +254,17 @@ pub fn compress(loaded: &Loaded, params: &Params, file: &str) -> Result<Vec<u8>,
 pub fn bench_file(path: &Path, opts: &BenchOptions) -> Result<FileBench, pipeline::Error> {
     let file = path.display().to_string();
     let t = Instant::now();
-    let mut loaded = pipeline::load(path, &ReadOptions::default())?;
-    // As `coddyac encode` does: the targets' data are in the items now.
-    loaded.drop_replaced_data()?;
+    // As `coddyac encode` loads it: the targets' data are in the items only.
+    let loaded = pipeline::load_replacing(path, &ReadOptions::default())?;
     let load_seconds = t.elapsed().as_secs_f64();
     bench_loaded(loaded, &file, load_seconds, opts)
 }
 
 /// Benchmarks an animation already in memory (e.g. a generated one) as if loaded from a file:
-/// it is written to a GLB, dropped, and read back the way `coddyac encode` loads a file (so
-/// the memory figures see what a command would hold, not the caller's copy beside it).
+/// it is written to a GLB, dropped, and read back from memory (so the memory figures see what
+/// a command would hold, not the caller's copy beside it). Unlike a file, whose binary chunk
+/// `coddyac encode` reads a range at a time ([`pipeline::load_replacing`]), the GLB's bytes are
+/// held beside the frames while these are read.
 pub fn bench_animation(anim: Animation, name: &str, opts: &BenchOptions) -> Result<FileBench, pipeline::Error> {
     let doc = crate::gltf::document_from_animation(&anim, name)?;
     drop(anim);

@@ -504,9 +504,8 @@ fn run(command: Command) -> Result<()> {
         }
         Command::Convert { input, output, read } => {
             let t = Instant::now();
-            let mut l = pipeline::load(&input, &read.options()).map_err(|e| e.to_string())?;
             // The input's morph targets are written again from the frames: not held twice.
-            l.drop_replaced_data().map_err(|e| e.to_string())?;
+            let l = pipeline::load_replacing(&input, &read.options()).map_err(|e| e.to_string())?;
             let doc = pipeline::to_per_frame(&l).map_err(|e| e.to_string())?;
             save(&doc, &output, &[&input])?;
             let size = std::fs::metadata(&output).map(|m| m.len()).unwrap_or(0);
@@ -650,8 +649,7 @@ fn run(command: Command) -> Result<()> {
                         other => other.clone(),
                     };
                     let r = (|| {
-                        let mut l = pipeline::load(input, &opts).map_err(|e| e.to_string())?;
-                        l.drop_replaced_data().map_err(|e| e.to_string())?;
+                        let l = pipeline::load_replacing(input, &opts).map_err(|e| e.to_string())?;
                         let (doc, reports) = pipeline::encode_owned(l, &settings, &input.display().to_string(), fallback).map_err(|e| e.to_string())?;
                         save(&doc, &out, &[input])?;
                         let size = std::fs::metadata(&out).map(|m| m.len()).unwrap_or(0);
@@ -735,8 +733,7 @@ fn run(command: Command) -> Result<()> {
             refuse_inputs(&output, &[&input])?;
             // As `encode` and `decode` do it: the input's morph targets dropped once read, the
             // decoded deltas never held.
-            let mut l = pipeline::load(&input, &read.options()).map_err(|e| e.to_string())?;
-            l.drop_replaced_data().map_err(|e| e.to_string())?;
+            let l = pipeline::load_replacing(&input, &read.options()).map_err(|e| e.to_string())?;
             let (compressed, reports) = pipeline::encode(&l, &params, &input.display().to_string()).map_err(|e| e.to_string())?;
             drop(l);
             let compressed_bytes = compressed.to_glb().map_err(|e| e.to_string())?.len() as u64;

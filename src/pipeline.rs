@@ -51,6 +51,22 @@ pub fn is_sequence(path: &Path) -> bool {
 
 /// Loads a glTF file or an OBJ/PLY frame sequence.
 pub fn load(path: &Path, opts: &ReadOptions) -> Result<Loaded, Error> {
+    load_with(path, opts, false)
+}
+
+/// [`load`], then [`Loaded::drop_replaced_data`], as encoding loads its input: the same
+/// result, but a GLB's binary chunk stays in the file while the frames are read out of it
+/// (a range at a time), so that the morph targets' bytes and the frames, each the size of
+/// the frames, are never in memory together.
+pub fn load_replacing(path: &Path, opts: &ReadOptions) -> Result<Loaded, Error> {
+    let mut loaded = load_with(path, opts, true)?;
+    loaded.drop_replaced_data()?;
+    // Nothing was dropped (so nothing compacted): the chunk is read in whole, as `load` holds it.
+    loaded.doc.read_deferred()?;
+    Ok(loaded)
+}
+
+fn load_with(path: &Path, opts: &ReadOptions, deferred: bool) -> Result<Loaded, Error> {
     if is_sequence(path) {
         let fps = opts.fps.unwrap_or(30.0);
         let files = seq::list_frames(path)?;
@@ -60,7 +76,7 @@ pub fn load(path: &Path, opts: &ReadOptions) -> Result<Loaded, Error> {
         let (doc, r) = document_for(&anim, &name);
         return Ok(Loaded { doc, items: vec![(r, anim)], input_bytes });
     }
-    let doc = Document::load(path)?;
+    let doc = if deferred { Document::load_deferred(path)? } else { Document::load(path)? };
     // A compressed file's positions are not stored (they read as zeros): decode it first.
     if doc.list("extensionsUsed").iter().any(|e| e.as_str() == Some(extension::EXTENSION)) {
         return Err(Error::Input(format!("{}: already compressed ({}); decode it first", path.display(), extension::EXTENSION)));
@@ -82,20 +98,18 @@ pub fn load(path: &Path, opts: &ReadOptions) -> Result<Loaded, Error> {
 
 /// A minimal document holding one static mesh (frame 0) that the writer then animates.
 fn document_for(anim: &Animation, name: &str) -> (Document, AnimationRef) {
-    let mut doc = Document {
-        json: json!({
+    let mut doc = Document::new(
+        json!({
             "asset": {"version": "2.0", "generator": concat!("coddyac ", env!("CARGO_PKG_VERSION"))},
             "scene": 0,
             "scenes": [{"nodes": [0]}],
             "nodes": [{"name": name, "mesh": 0}],
             "meshes": [{"name": name, "primitives": [{"attributes": {"POSITION": 0}, "indices": 1, "mode": 4}]}],
         }),
-        buffers: Vec::new(),
-        name: name.to_string(),
-        path: None,
-        base_dir: None,
-        glb: true,
-    };
+        Vec::new(),
+        name,
+        true,
+    );
     let base: Vec<u8> = anim.frame(0).iter().flat_map(|x| x.to_le_bytes()).collect();
     let view = doc.add_buffer_view(&base, Some(34962));
     doc.add_accessor(json!({"bufferView": view, "componentType": 5126, "count": anim.vertex_count, "type": "VEC3"}));

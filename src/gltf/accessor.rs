@@ -91,7 +91,7 @@ fn read_with<T: Copy>(
     let n = h.count.checked_mul(h.components).ok_or_else(|| doc.err(&path, "count overflows"))?;
     let mut values = match h.view {
         Some(v) => {
-            let bytes = doc.buffer_view_bytes(v).map_err(|e| e.within(&path))?;
+            let view_len = doc.buffer_view_range(v).map_err(|e| e.within(&path))?.1.len();
             let view = &doc.list("bufferViews")[v];
             let stride = match get_index(view, "byteStride", &doc.name, &format!("bufferViews[{v}]"))? {
                 Some(s) if s < h.elem_size => {
@@ -100,15 +100,18 @@ fn read_with<T: Copy>(
                 Some(s) => s,
                 None => h.elem_size,
             };
+            let mut bytes = std::borrow::Cow::Borrowed(&[][..]);
             if h.count > 0 {
                 let end = (h.count as u128 - 1) * stride as u128 + h.elem_size as u128 + h.offset as u128;
-                if end > bytes.len() as u128 {
-                    return Err(doc.err(&path, format!("reads bytes {}..{end} past the end of bufferViews[{v}] ({} bytes)", h.offset, bytes.len())));
+                if end > view_len as u128 {
+                    return Err(doc.err(&path, format!("reads bytes {}..{end} past the end of bufferViews[{v}] ({view_len} bytes)", h.offset)));
                 }
+                // The accessor's own bytes only (the view may hold others).
+                bytes = doc.buffer_view_part(v, h.offset..end as usize).map_err(|e| e.within(&path))?;
             }
             let mut out = Vec::with_capacity(n);
             for e in 0..h.count {
-                let base = h.offset + e * stride;
+                let base = e * stride;
                 for &co in &h.comp_offsets {
                     let s = &bytes[base + co..base + co + csize];
                     out.push(conv(h.component_type, h.normalized, s).map_err(|m| doc.err(&path, m))?);

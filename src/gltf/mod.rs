@@ -28,6 +28,7 @@ pub use write::{document_from_animation, per_frame_room, per_frame_room_with, wr
 
 use base64::Engine as _;
 use serde_json::{json, Map, Value};
+use std::borrow::Cow;
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::path::{Path, PathBuf};
 
@@ -89,6 +90,36 @@ pub struct Document {
     pub base_dir: Option<PathBuf>,
     /// Whether the document came from a GLB container.
     pub glb: bool,
+    /// Buffer 0 while it is still in the file ([`Document::load_deferred`]): `buffers[0]` is
+    /// empty until [`Document::compact`] or [`Document::read_deferred`] reads it in.
+    pub(crate) on_disk: Option<OnDisk>,
+}
+
+/// A GLB's binary chunk left in its file: `len` bytes (the buffer's `byteLength`) from
+/// byte `start`. Read a range at a time, so that reading the frames out of the morph
+/// targets never holds the targets' bytes and the frames at once.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct OnDisk {
+    file: PathBuf,
+    start: u64,
+    len: usize,
+}
+
+impl OnDisk {
+    fn read(&self, range: std::ops::Range<usize>) -> std::io::Result<Vec<u8>> {
+        use std::io::{Read, Seek, SeekFrom};
+        let mut f = std::fs::File::open(&self.file)?;
+        f.seek(SeekFrom::Start(self.start + range.start as u64))?;
+        let mut out = vec![0u8; range.len()];
+        f.read_exact(&mut out)?;
+        Ok(out)
+    }
+}
+
+/// The binary chunk as [`Document::with_buffers`] takes it: in memory, or left in the file.
+enum Bin {
+    Bytes(Vec<u8>),
+    OnDisk(OnDisk),
 }
 
 const GLB_MAGIC: &[u8; 4] = b"glTF";
@@ -178,6 +209,14 @@ fn parse_container(bytes: &[u8], name: &str) -> Result<(Value, Option<std::ops::
     Ok((json, bin, glb))
 }
 
+/// A file's bytes, the folder its relative URIs resolve against, and its name for messages.
+fn read_file(path: &Path) -> Result<(Vec<u8>, Option<PathBuf>, String), GltfError> {
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| path.display().to_string());
+    let bytes = std::fs::read(path).map_err(|e| GltfError::new(&path.display().to_string(), "", format!("cannot read: {e}")))?;
+    let base = path.parent().map(|p| if p.as_os_str().is_empty() { PathBuf::from(".") } else { p.to_path_buf() });
+    Ok((bytes, base, name))
+}
+
 fn decode_data_uri(uri: &str) -> Option<Vec<u8>> {
     let comma = uri.find(',')?;
     let (head, data) = (&uri[..comma], &uri[comma + 1..]);
@@ -188,20 +227,46 @@ fn decode_data_uri(uri: &str) -> Option<Vec<u8>> {
 }
 
 impl Document {
+    /// A document from its parts, held in memory (no file behind it).
+    pub fn new(json: Value, buffers: Vec<Vec<u8>>, name: &str, glb: bool) -> Document {
+        Document { json, buffers, name: name.to_string(), path: None, base_dir: None, glb, on_disk: None }
+    }
+
     /// Loads a `.glb` or `.gltf` file (the container is recognised by its magic bytes).
     pub fn load(path: &Path) -> Result<Document, GltfError> {
-        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| path.display().to_string());
-        let bytes = std::fs::read(path).map_err(|e| GltfError::new(&path.display().to_string(), "", format!("cannot read: {e}")))?;
-        let base = path.parent().map(|p| if p.as_os_str().is_empty() { PathBuf::from(".") } else { p.to_path_buf() });
+        let (bytes, base, name) = read_file(path)?;
         let mut doc = Document::from_vec(bytes, base.as_deref(), &name)?;
         doc.path = Some(path.to_path_buf());
         Ok(doc)
     }
 
+    /// [`Document::load`] that leaves a GLB's binary chunk in the file (checked as `load`
+    /// checks it, then dropped from memory): accessors read their bytes from the file until
+    /// [`Document::compact`] or [`Document::read_deferred`] brings buffer 0 into memory, which
+    /// must come before anything else looks at `buffers` or edits the document. A `.gltf`
+    /// loads as with `load`.
+    pub fn load_deferred(path: &Path) -> Result<Document, GltfError> {
+        let (bytes, base, name) = read_file(path)?;
+        let (json, bin, glb) = parse_container(&bytes, &name)?;
+        drop(bytes);
+        let bin = bin.map(|r| Bin::OnDisk(OnDisk { file: path.to_path_buf(), start: r.start as u64, len: r.len() }));
+        let mut doc = Document::with_buffers(json, bin, glb, base.as_deref(), &name)?;
+        doc.path = Some(path.to_path_buf());
+        Ok(doc)
+    }
+
+    /// Reads buffer 0 into memory if [`Document::load_deferred`] left it in the file.
+    pub fn read_deferred(&mut self) -> Result<(), GltfError> {
+        if let Some(d) = self.on_disk.take() {
+            self.buffers[0] = d.read(0..d.len).map_err(|e| self.err("buffers[0]", format!("cannot read bytes {}..{} of {}: {e}", d.start, d.start + d.len as u64, d.file.display())))?;
+        }
+        Ok(())
+    }
+
     /// Parses a document from bytes; external buffers are resolved against `base_dir`.
     pub fn from_slice(bytes: &[u8], base_dir: Option<&Path>, name: &str) -> Result<Document, GltfError> {
         let (json, bin, glb) = parse_container(bytes, name)?;
-        Document::with_buffers(json, bin.map(|r| bytes[r].to_vec()), glb, base_dir, name)
+        Document::with_buffers(json, bin.map(|r| Bin::Bytes(bytes[r].to_vec())), glb, base_dir, name)
     }
 
     /// [`Document::from_slice`] that keeps the GLB's binary chunk in the file's own allocation
@@ -211,14 +276,15 @@ impl Document {
         let bin = bin.map(|r| {
             bytes.truncate(r.end);
             bytes.drain(..r.start);
-            bytes
+            Bin::Bytes(bytes)
         });
         Document::with_buffers(json, bin, glb, base_dir, name)
     }
 
-    fn with_buffers(json: Value, mut bin: Option<Vec<u8>>, glb: bool, base_dir: Option<&Path>, name: &str) -> Result<Document, GltfError> {
+    fn with_buffers(json: Value, mut bin: Option<Bin>, glb: bool, base_dir: Option<&Path>, name: &str) -> Result<Document, GltfError> {
         let err = |path: &str, msg: String| GltfError::new(name, path, msg);
         let mut buffers = Vec::new();
+        let mut on_disk = None;
         for (i, b) in arr(&json, "buffers").iter().enumerate() {
             let path = format!("buffers[{i}]");
             let len = get_index(b, "byteLength", name, &path)?.ok_or_else(|| err(&path, "byteLength missing".into()))?;
@@ -231,7 +297,18 @@ impl Document {
                     let file = dir.join(percent_decode(uri));
                     std::fs::read(&file).map_err(|e| err(&path, format!("missing buffer {}: {e}", file.display())))?
                 }
-                None if i == 0 && bin.is_some() => bin.take().unwrap_or_default(),
+                None if i == 0 && bin.is_some() => match bin.take() {
+                    Some(Bin::OnDisk(d)) => {
+                        if d.len < len {
+                            return Err(err(&path, format!("byteLength is {len} but only {} bytes are present", d.len)));
+                        }
+                        on_disk = Some(OnDisk { len, ..d });
+                        buffers.push(Vec::new());
+                        continue;
+                    }
+                    Some(Bin::Bytes(v)) => v,
+                    None => Vec::new(),
+                },
                 None if b.get("extensions").is_some() => Vec::new(), // e.g. meshopt fallback buffers
                 None => return Err(err(&path, "buffer has no uri and there is no GLB binary chunk for it".into())),
             };
@@ -242,7 +319,7 @@ impl Document {
             data.truncate(len);
             buffers.push(data);
         }
-        Ok(Document { json, buffers, name: name.to_string(), path: None, base_dir: base_dir.map(Path::to_path_buf), glb })
+        Ok(Document { json, buffers, name: name.to_string(), path: None, base_dir: base_dir.map(Path::to_path_buf), glb, on_disk })
     }
 
     pub fn err(&self, path: impl Into<String>, msg: impl Into<String>) -> GltfError {
@@ -264,9 +341,37 @@ impl Document {
     }
 
     /// The bytes of `bufferViews[i]`, bounds-checked.
-    pub fn buffer_view_bytes(&self, i: usize) -> Result<&[u8], GltfError> {
+    pub fn buffer_view_bytes(&self, i: usize) -> Result<Cow<'_, [u8]>, GltfError> {
         let (b, range) = self.buffer_view_range(i)?;
-        Ok(&self.buffers[b][range])
+        self.buffer_bytes(b, range, i)
+    }
+
+    /// Bytes `within` of `bufferViews[i]` (a range the caller checked against the view's
+    /// length): a view may hold many accessors, and one left on disk is read piece by piece.
+    pub(crate) fn buffer_view_part(&self, i: usize, within: std::ops::Range<usize>) -> Result<Cow<'_, [u8]>, GltfError> {
+        let (b, range) = self.buffer_view_range(i)?;
+        if within.start > within.end || within.end > range.len() {
+            return Err(self.err(format!("bufferViews[{i}]"), format!("bytes {}..{} past its end ({} bytes)", within.start, within.end, range.len())));
+        }
+        self.buffer_bytes(b, range.start + within.start..range.start + within.end, i)
+    }
+
+    fn buffer_bytes(&self, b: usize, range: std::ops::Range<usize>, view: usize) -> Result<Cow<'_, [u8]>, GltfError> {
+        match &self.on_disk {
+            Some(d) if b == 0 => d.read(range.clone()).map(Cow::Owned).map_err(|e| {
+                let at = d.start + range.start as u64;
+                self.err(format!("bufferViews[{view}]"), format!("cannot read bytes {at}..{} of {}: {e}", at + range.len() as u64, d.file.display()))
+            }),
+            _ => Ok(Cow::Borrowed(&self.buffers[b][range])),
+        }
+    }
+
+    /// The length of buffer `b` as held, or as left on disk.
+    fn buffer_len(&self, b: usize) -> usize {
+        match &self.on_disk {
+            Some(d) if b == 0 => d.len,
+            _ => self.buffers[b].len(),
+        }
     }
 
     /// The buffer and byte range of bufferView `i`, checked against the buffer's length.
@@ -277,12 +382,12 @@ impl Document {
         let b = get_index(v, "buffer", &self.name, &path)?.ok_or_else(|| self.err(&path, "buffer missing"))?;
         let off = get_index(v, "byteOffset", &self.name, &path)?.unwrap_or(0);
         let len = get_index(v, "byteLength", &self.name, &path)?.ok_or_else(|| self.err(&path, "byteLength missing"))?;
-        let data = self
-            .buffers
-            .get(b)
-            .ok_or_else(|| self.err(&path, format!("buffer {b} out of range ({} buffers)", self.buffers.len())))?;
-        let end = off.checked_add(len).filter(|&e| e <= data.len()).ok_or_else(|| {
-            self.err(&path, format!("bytes {off}..{} past the end of buffers[{b}] ({} bytes)", off as u128 + len as u128, data.len()))
+        if b >= self.buffers.len() {
+            return Err(self.err(&path, format!("buffer {b} out of range ({} buffers)", self.buffers.len())));
+        }
+        let held = self.buffer_len(b);
+        let end = off.checked_add(len).filter(|&e| e <= held).ok_or_else(|| {
+            self.err(&path, format!("bytes {off}..{} past the end of buffers[{b}] ({held} bytes)", off as u128 + len as u128))
         })?;
         Ok((b, off..end))
     }
@@ -291,6 +396,9 @@ impl Document {
     /// rebased, and the logical length of that buffer; the bytes are not copied
     /// ([`Document::merged_bytes`] does).
     fn merged_json(&self) -> Result<(Value, usize), GltfError> {
+        if self.on_disk.is_some() {
+            return Err(self.err("buffers[0]", "internal: buffer 0 is still on disk (read_deferred or compact first)"));
+        }
         let mut json = self.json.clone();
         let mut starts = Vec::with_capacity(self.buffers.len());
         let mut len = 0usize;
@@ -614,7 +722,15 @@ impl Document {
                 c
             })
             .collect();
-        Document { json: self.json.clone(), buffers, name: self.name.clone(), path: self.path.clone(), base_dir: self.base_dir.clone(), glb: self.glb }
+        Document {
+            json: self.json.clone(),
+            buffers,
+            name: self.name.clone(),
+            path: self.path.clone(),
+            base_dir: self.base_dir.clone(),
+            glb: self.glb,
+            on_disk: self.on_disk.clone(),
+        }
     }
 
     /// Drops accessors and bufferViews that nothing references, renumbers the references
@@ -689,16 +805,17 @@ impl Document {
             }
             let (buffer, range) = self.buffer_view_range(i).map_err(|e| e.within(&path))?;
             packed = off + range.len();
-            plan.push((buffer, range, off));
+            plan.push((buffer, range, off, i));
         }
         // In place when every view moves towards the start of the one buffer (then no
         // view's bytes are overwritten before they are moved): no second copy in memory.
-        let in_place = self.buffers.len() == 1 && plan.iter().all(|(b, r, off)| *b == 0 && *off <= r.start);
-        let held_end = plan.last().map_or(0, |(_, r, off)| off + r.len());
+        // (Not when buffer 0 is still on disk: its views are read into the new buffer.)
+        let in_place = self.on_disk.is_none() && self.buffers.len() == 1 && plan.iter().all(|(b, r, off, _)| *b == 0 && *off <= r.start);
+        let held_end = plan.last().map_or(0, |(_, r, off, _)| off + r.len());
         let bin = if in_place {
             let mut bin = std::mem::take(&mut self.buffers[0]);
             let mut written = 0usize;
-            for (_, r, off) in &plan {
+            for (_, r, off, _) in &plan {
                 bin[written..*off].fill(0);
                 // A view already in place (the decoder writes its large views where they end up).
                 if r.start != *off {
@@ -711,12 +828,13 @@ impl Document {
             bin
         } else {
             let mut bin = Vec::with_capacity(if deferred.is_empty() { packed } else { held_end });
-            for (b, r, off) in &plan {
+            for (b, r, off, i) in &plan {
                 bin.resize(*off, 0);
-                bin.extend_from_slice(&self.buffers[*b][r.clone()]);
+                bin.extend_from_slice(&self.buffer_bytes(*b, r.clone(), *i)?);
             }
             bin
         };
+        self.on_disk = None;
         let mut new_views = Vec::with_capacity(used_views.len());
         let offsets = plan.iter().map(|p| p.2).chain(deferred.iter().map(|d| d.2));
         for (&i, off) in used_views.iter().zip(offsets) {
@@ -1001,6 +1119,47 @@ mod tests {
     }
 
     #[test]
+    fn a_deferred_glb_reads_and_compacts_as_a_loaded_one() {
+        let mut doc = Document::from_slice(br#"{"asset":{"version":"2.0"}}"#, None, "t.glb").unwrap();
+        let shared = doc.add_buffer_view(&[1, 2, 3, 4, 5, 6, 7, 8], None);
+        let own = doc.add_buffer_view(&[9, 10, 11, 12], None);
+        doc.add_accessor(json!({"bufferView": shared, "componentType": 5121, "count": 4, "type": "SCALAR"}));
+        doc.add_accessor(json!({"bufferView": shared, "byteOffset": 4, "componentType": 5121, "count": 4, "type": "SCALAR"}));
+        doc.add_accessor(json!({"bufferView": own, "componentType": 5121, "count": 4, "type": "SCALAR"}));
+        doc.json["meshes"] = json!([{"primitives": [{"attributes": {"POSITION": 0}, "targets": [{"POSITION": 1}, {"POSITION": 2}]}]}]);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.glb");
+        std::fs::write(&path, doc.to_glb().unwrap()).unwrap();
+
+        let loaded = Document::load(&path).unwrap();
+        let deferred = Document::load_deferred(&path).unwrap();
+        assert!(deferred.buffers[0].is_empty() && deferred.on_disk.is_some(), "the binary chunk is not held");
+        for a in 0..3 {
+            assert_eq!(read_accessor_f32(&deferred, a).unwrap().values, read_accessor_f32(&loaded, a).unwrap().values, "accessor {a}");
+        }
+        assert_eq!(&*deferred.buffer_view_bytes(shared).unwrap(), &*loaded.buffer_view_bytes(shared).unwrap());
+        assert!(deferred.to_glb().unwrap_err().to_string().contains("still on disk"));
+
+        // Compaction reads the kept views in: the document compacting the loaded one gives.
+        let (mut a, mut b) = (loaded.clone(), deferred.clone());
+        for d in [&mut a, &mut b] {
+            d.list_mut("accessors")[2].as_object_mut().unwrap().remove("bufferView");
+            d.compact().unwrap();
+        }
+        assert!(b.on_disk.is_none());
+        assert_eq!(a, b);
+        let mut whole = deferred.clone();
+        whole.read_deferred().unwrap();
+        assert_eq!(whole, loaded);
+
+        // The file cut short after loading: the read names the file and the bytes.
+        let len = std::fs::metadata(&path).unwrap().len();
+        std::fs::OpenOptions::new().write(true).open(&path).unwrap().set_len(len - 6).unwrap();
+        let e = read_accessor_f32(&deferred, 2).unwrap_err().to_string();
+        assert!(e.contains("cannot read bytes") && e.contains("t.glb") && e.contains("bufferViews[1]"), "{e}");
+    }
+
+    #[test]
     fn compact_drops_unused_and_renumbers() {
         let mut doc = Document::from_slice(br#"{"asset":{"version":"2.0"}}"#, None, "t.gltf").unwrap();
         let v0 = doc.add_buffer_view(&[1, 2, 3, 4], None);
@@ -1013,7 +1172,7 @@ mod tests {
         assert_eq!(doc.list("accessors").len(), 1);
         assert_eq!(doc.json["skins"][0]["inverseBindMatrices"], json!(0));
         assert_eq!(doc.json["accessors"][0]["bufferView"], json!(0));
-        assert_eq!(doc.buffer_view_bytes(0).unwrap(), &[5, 6, 7, 8, 9, 10, 11, 12]);
+        assert_eq!(&*doc.buffer_view_bytes(0).unwrap(), &[5, 6, 7, 8, 9, 10, 11, 12]);
         assert_eq!(doc.buffers[0].len(), 8);
     }
 }

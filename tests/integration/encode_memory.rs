@@ -82,6 +82,30 @@ fn dropping_the_inputs_target_data_keeps_the_file() {
     assert!(with_data >= dropped.items[0].1.frame_count, "{with_data} VEC3 accessors with data");
 }
 
+/// `pipeline::load_replacing`, as `encode`, `convert` and `roundtrip` load their input, reads a
+/// GLB's frames from the file a range at a time (its binary chunk never in memory beside them)
+/// and ends where `load` then `drop_replaced_data` end: the same document, bytes and frames.
+/// The project's samples always; the shared files' layouts (per-frame morphs, skinning,
+/// skinning with morph weights, a `.gltf` with its buffer in a data URI) where present.
+#[test]
+fn loading_for_encoding_ends_where_loading_then_dropping_ends() {
+    let mut files: Vec<_> = ["bending_tube.glb", "twisting_bar.glb", "waving_cloth.glb"].iter().map(|f| support::crate_root().join("samples").join(f)).collect();
+    for rel in ["horse-gallop/horse-gallop.glb", "Fox/Fox.glb", "CesiumMan/CesiumMan.glb", "RobotExpressive/RobotExpressive.glb", "MorphStressTest/MorphStressTest.gltf"] {
+        files.extend(support::shared_file(rel));
+    }
+    let opts = ReadOptions::default();
+    for path in &files {
+        let mut expected = pipeline::load(path, &opts).unwrap();
+        expected.drop_replaced_data().unwrap();
+        let got = pipeline::load_replacing(path, &opts).unwrap();
+        let name = path.display();
+        assert!(!got.items.is_empty(), "{name}: no animation");
+        assert!(got.items == expected.items, "{name}: the frames differ");
+        assert!(got.doc == expected.doc, "{name}: the documents differ");
+        assert_eq!(got.input_bytes, expected.input_bytes, "{name}");
+    }
+}
+
 #[test]
 fn target_data_used_elsewhere_is_kept() {
     let Some(path) = support::shared_file("horse-gallop/horse-gallop.glb") else { return };
@@ -140,8 +164,10 @@ fn samba_encode(args: &[&str]) -> Option<Encoded> {
 
 /// Max RSS of the whole `coddyac encode` on samba (medium) over its float32 frames: 6.4×
 /// two rounds ago, 4.5× after the third, 2.4× since the report measures its deblocking
-/// variants and the encoder scores its own a window of decoded frames at a time (2 cores,
-/// this machine). The bound is the aim, three times the frames.
+/// variants and the encoder scores its own a window of decoded frames at a time, 2.0–2.1×
+/// since the input's binary chunk stays in the file while the frames are read (it was held
+/// beside them at the load: 2.33–2.34×; 2 cores, this machine). The bounds: the aim,
+/// three times the frames, and 2.25×, which holding the chunk beside the frames again exceeds.
 ///
 /// Then `coddyac decode` of that file, to `.glb` and `.gltf`: 1.7× and 5.3× the frames while
 /// buffer 0 held the morph targets' deltas (and a `.gltf` their base64 too), 0.7× since they go
@@ -152,6 +178,7 @@ fn encode_command_peak_stays_below_three_times_the_frames() {
     let Some(e) = samba_encode(&[]) else { return };
     let (mib, ratio) = (e.kib / 1024.0, e.kib * 1024.0 / e.frames_bytes);
     assert!(ratio < 3.0, "encode peak {mib:.1} MiB = {ratio:.2}× the float32 frames");
+    assert!(ratio < 2.25, "encode peak {mib:.1} MiB = {ratio:.2}× the float32 frames: the load holds the input's targets beside the frames?");
     for ext in ["decoded.glb", "decoded.gltf"] {
         let decoded = e.out.with_extension(ext);
         let (_, kib) = peak_of(&["decode".as_ref(), e.out.as_os_str(), "-o".as_ref(), decoded.as_os_str()], e.out.parent().unwrap());

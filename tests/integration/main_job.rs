@@ -362,7 +362,7 @@ fn synthetic_document() -> Document {
         "bufferViews": b.0.views,
         "buffers": [{"byteLength": b.0.bin.len()}],
     });
-    Document { json, buffers: vec![b.0.bin], name: "synthetic.glb".into(), path: None, base_dir: None, glb: true }
+    Document::new(json, vec![b.0.bin], "synthetic.glb", true)
 }
 
 fn small_params() -> Params {

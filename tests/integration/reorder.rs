@@ -257,7 +257,7 @@ fn synthetic(share_uvs: bool) -> Document {
         "bufferViews": b.views,
         "buffers": [{"byteLength": b.bin.len()}],
     });
-    Document { json, buffers: vec![b.bin], name: "synthetic.glb".into(), path: None, base_dir: None, glb: true }
+    Document::new(json, vec![b.bin], "synthetic.glb", true)
 }
 
 fn attribute(doc: &Document, name: &str) -> Vec<f32> {
