@@ -193,7 +193,7 @@ const ANALYSIS_COST: usize = 2;
 /// Trials more where the bases outweigh the coefficients, for the two moves only such files
 /// make: the equal-slope sizes (4–5 trials on pcow) and the rate–distortion rule's shift with
 /// its ¼ bits (about 10). Without them pcow's budget ran out before the rule (172,313 B
-/// against 169,654 with it).
+/// against 169,654 with it, in the round that added them).
 const HEAVY_TRIALS: usize = 14;
 /// Close enough: the targeted measure within this fraction under the target.
 const TOLERANCE: f64 = 0.012;
