@@ -103,12 +103,19 @@ pub(crate) struct OnDisk {
     file: PathBuf,
     start: u64,
     len: usize,
+    /// The file's length and modification time when it was loaded: a file changed since is
+    /// an error, not other bytes read as the checked ones.
+    stamp: (u64, Option<std::time::SystemTime>),
 }
 
 impl OnDisk {
     fn read(&self, range: std::ops::Range<usize>) -> std::io::Result<Vec<u8>> {
         use std::io::{Read, Seek, SeekFrom};
         let mut f = std::fs::File::open(&self.file)?;
+        let m = f.metadata()?;
+        if (m.len(), m.modified().ok()) != self.stamp {
+            return Err(std::io::Error::other("the file changed since it was loaded"));
+        }
         f.seek(SeekFrom::Start(self.start + range.start as u64))?;
         let mut out = vec![0u8; range.len()];
         f.read_exact(&mut out)?;
@@ -243,13 +250,18 @@ impl Document {
     /// [`Document::load`] that leaves a GLB's binary chunk in the file (checked as `load`
     /// checks it, then dropped from memory): accessors read their bytes from the file until
     /// [`Document::compact`] or [`Document::read_deferred`] brings buffer 0 into memory, which
-    /// must come before anything else looks at `buffers` or edits the document. A `.gltf`
-    /// loads as with `load`.
+    /// must come before anything else looks at `buffers` or edits the document. A `.gltf`,
+    /// or what is not a regular file (a pipe cannot be read twice), loads as with `load`.
     pub fn load_deferred(path: &Path) -> Result<Document, GltfError> {
+        let meta = match std::fs::metadata(path) {
+            Ok(m) if m.is_file() => m,
+            _ => return Document::load(path),
+        };
+        let stamp = (meta.len(), meta.modified().ok());
         let (bytes, base, name) = read_file(path)?;
         let (json, bin, glb) = parse_container(&bytes, &name)?;
         drop(bytes);
-        let bin = bin.map(|r| Bin::OnDisk(OnDisk { file: path.to_path_buf(), start: r.start as u64, len: r.len() }));
+        let bin = bin.map(|r| Bin::OnDisk(OnDisk { file: path.to_path_buf(), start: r.start as u64, len: r.len(), stamp }));
         let mut doc = Document::with_buffers(json, bin, glb, base.as_deref(), &name)?;
         doc.path = Some(path.to_path_buf());
         Ok(doc)
@@ -1152,11 +1164,28 @@ mod tests {
         whole.read_deferred().unwrap();
         assert_eq!(whole, loaded);
 
-        // The file cut short after loading: the read names the file and the bytes.
+        // A pipe cannot be read twice: it loads whole.
+        #[cfg(unix)]
+        {
+            let fifo = dir.path().join("fifo.glb");
+            assert!(std::process::Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+            let bytes = std::fs::read(&path).unwrap();
+            let writer = {
+                let fifo = fifo.clone();
+                std::thread::spawn(move || std::fs::write(fifo, bytes).unwrap())
+            };
+            let piped = Document::load_deferred(&fifo).unwrap();
+            writer.join().unwrap();
+            assert!(piped.on_disk.is_none());
+            assert_eq!((&piped.json, &piped.buffers), (&loaded.json, &loaded.buffers));
+        }
+
+        // The file changed after loading (here: cut short): the read names the file, the bytes
+        // and the view, rather than reading other bytes than those checked.
         let len = std::fs::metadata(&path).unwrap().len();
         std::fs::OpenOptions::new().write(true).open(&path).unwrap().set_len(len - 6).unwrap();
         let e = read_accessor_f32(&deferred, 2).unwrap_err().to_string();
-        assert!(e.contains("cannot read bytes") && e.contains("t.glb") && e.contains("bufferViews[1]"), "{e}");
+        assert!(e.contains("cannot read bytes") && e.contains("t.glb") && e.contains("bufferViews[1]") && e.contains("changed"), "{e}");
     }
 
     #[test]
