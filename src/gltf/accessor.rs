@@ -91,7 +91,8 @@ fn read_with<T: Copy>(
     let n = h.count.checked_mul(h.components).ok_or_else(|| doc.err(&path, "count overflows"))?;
     let mut values = match h.view {
         Some(v) => {
-            let view_len = doc.buffer_view_range(v).map_err(|e| e.within(&path))?.1.len();
+            let (buffer, range) = doc.buffer_view_range(v).map_err(|e| e.within(&path))?;
+            let view_len = range.len();
             let view = &doc.list("bufferViews")[v];
             let stride = match get_index(view, "byteStride", &doc.name, &format!("bufferViews[{v}]"))? {
                 Some(s) if s < h.elem_size => {
@@ -107,7 +108,7 @@ fn read_with<T: Copy>(
                     return Err(doc.err(&path, format!("reads bytes {}..{end} past the end of bufferViews[{v}] ({view_len} bytes)", h.offset)));
                 }
                 // The accessor's own bytes only (the view may hold others).
-                bytes = doc.buffer_view_part(v, h.offset..end as usize).map_err(|e| e.within(&path))?;
+                bytes = doc.buffer_bytes(buffer, range.start + h.offset..range.start + end as usize, v).map_err(|e| e.within(&path))?;
             }
             let mut out = Vec::with_capacity(n);
             for e in 0..h.count {

@@ -109,17 +109,22 @@ pub(crate) struct OnDisk {
 }
 
 impl OnDisk {
-    fn read(&self, range: std::ops::Range<usize>) -> std::io::Result<Vec<u8>> {
+    /// Bytes `range` of the chunk, or what went wrong, naming the file and its bytes.
+    fn read(&self, range: std::ops::Range<usize>) -> Result<Vec<u8>, String> {
         use std::io::{Read, Seek, SeekFrom};
-        let mut f = std::fs::File::open(&self.file)?;
-        let m = f.metadata()?;
-        if (m.len(), m.modified().ok()) != self.stamp {
-            return Err(std::io::Error::other("the file changed since it was loaded"));
-        }
-        f.seek(SeekFrom::Start(self.start + range.start as u64))?;
-        let mut out = vec![0u8; range.len()];
-        f.read_exact(&mut out)?;
-        Ok(out)
+        let at = self.start + range.start as u64;
+        let read = || -> std::io::Result<Vec<u8>> {
+            let mut f = std::fs::File::open(&self.file)?;
+            let m = f.metadata()?;
+            if (m.len(), m.modified().ok()) != self.stamp {
+                return Err(std::io::Error::other("the file changed since it was loaded"));
+            }
+            f.seek(SeekFrom::Start(at))?;
+            let mut out = vec![0u8; range.len()];
+            f.read_exact(&mut out)?;
+            Ok(out)
+        };
+        read().map_err(|e| format!("cannot read bytes {at}..{} of {}: {e}", at + range.len() as u64, self.file.display()))
     }
 }
 
@@ -270,7 +275,7 @@ impl Document {
     /// Reads buffer 0 into memory if [`Document::load_deferred`] left it in the file.
     pub fn read_deferred(&mut self) -> Result<(), GltfError> {
         if let Some(d) = self.on_disk.take() {
-            self.buffers[0] = d.read(0..d.len).map_err(|e| self.err("buffers[0]", format!("cannot read bytes {}..{} of {}: {e}", d.start, d.start + d.len as u64, d.file.display())))?;
+            self.buffers[0] = d.read(0..d.len).map_err(|m| self.err("buffers[0]", m))?;
         }
         Ok(())
     }
@@ -311,12 +316,8 @@ impl Document {
                 }
                 None if i == 0 && bin.is_some() => match bin.take() {
                     Some(Bin::OnDisk(d)) => {
-                        if d.len < len {
-                            return Err(err(&path, format!("byteLength is {len} but only {} bytes are present", d.len)));
-                        }
-                        on_disk = Some(OnDisk { len, ..d });
-                        buffers.push(Vec::new());
-                        continue;
+                        on_disk = Some(d);
+                        Vec::new()
                     }
                     Some(Bin::Bytes(v)) => v,
                     None => Vec::new(),
@@ -324,8 +325,14 @@ impl Document {
                 None if b.get("extensions").is_some() => Vec::new(), // e.g. meshopt fallback buffers
                 None => return Err(err(&path, "buffer has no uri and there is no GLB binary chunk for it".into())),
             };
-            if data.len() < len && !(data.is_empty() && b.get("extensions").is_some()) {
-                return Err(err(&path, format!("byteLength is {len} but only {} bytes are present", data.len())));
+            // A chunk left on disk has its length, not its bytes, here.
+            let chunk_on_disk = if i == 0 { on_disk.as_mut() } else { None };
+            let present = chunk_on_disk.as_ref().map_or(data.len(), |d| d.len);
+            if present < len && !(present == 0 && b.get("extensions").is_some()) {
+                return Err(err(&path, format!("byteLength is {len} but only {present} bytes are present")));
+            }
+            if let Some(d) = chunk_on_disk {
+                d.len = d.len.min(len);
             }
             let mut data = data;
             data.truncate(len);
@@ -358,22 +365,12 @@ impl Document {
         self.buffer_bytes(b, range, i)
     }
 
-    /// Bytes `within` of `bufferViews[i]` (a range the caller checked against the view's
-    /// length): a view may hold many accessors, and one left on disk is read piece by piece.
-    pub(crate) fn buffer_view_part(&self, i: usize, within: std::ops::Range<usize>) -> Result<Cow<'_, [u8]>, GltfError> {
-        let (b, range) = self.buffer_view_range(i)?;
-        if within.start > within.end || within.end > range.len() {
-            return Err(self.err(format!("bufferViews[{i}]"), format!("bytes {}..{} past its end ({} bytes)", within.start, within.end, range.len())));
-        }
-        self.buffer_bytes(b, range.start + within.start..range.start + within.end, i)
-    }
-
+    /// Bytes `range` of buffer `b` (checked against its length by the caller), for
+    /// `bufferViews[view]`: borrowed, or read from the file while buffer 0 is on disk (a
+    /// range at a time: a view may hold many accessors).
     fn buffer_bytes(&self, b: usize, range: std::ops::Range<usize>, view: usize) -> Result<Cow<'_, [u8]>, GltfError> {
         match &self.on_disk {
-            Some(d) if b == 0 => d.read(range.clone()).map(Cow::Owned).map_err(|e| {
-                let at = d.start + range.start as u64;
-                self.err(format!("bufferViews[{view}]"), format!("cannot read bytes {at}..{} of {}: {e}", at + range.len() as u64, d.file.display()))
-            }),
+            Some(d) if b == 0 => d.read(range).map(Cow::Owned).map_err(|m| self.err(format!("bufferViews[{view}]"), m)),
             _ => Ok(Cow::Borrowed(&self.buffers[b][range])),
         }
     }
