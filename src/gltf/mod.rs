@@ -138,10 +138,6 @@ const GLB_MAGIC: &[u8; 4] = b"glTF";
 const CHUNK_JSON: u32 = 0x4E4F_534A;
 const CHUNK_BIN: u32 = 0x004E_4942;
 
-pub(crate) fn le_u32(b: &[u8], at: usize) -> Option<u32> {
-    b.get(at..at.checked_add(4)?).map(|s| u32::from_le_bytes([s[0], s[1], s[2], s[3]]))
-}
-
 /// Reads a non-negative integer field; `Ok(None)` when absent.
 pub(crate) fn get_index(v: &Value, key: &str, file: &str, path: &str) -> Result<Option<usize>, GltfError> {
     match v.get(key) {
@@ -180,21 +176,37 @@ fn percent_decode(uri: &str) -> String {
 
 /// The JSON of a `.gltf` or `.glb` and, for a GLB, the byte range of its binary chunk.
 fn parse_container(bytes: &[u8], name: &str) -> Result<(Value, Option<std::ops::Range<usize>>, bool), GltfError> {
+    parse_container_with(bytes.len(), |r| Ok(bytes.get(r).map(Cow::Borrowed)), name)
+}
+
+/// [`parse_container`] over a container of `len` bytes that `get` reads a range at a time
+/// (`None` past the end): of a GLB in a file, only its header, chunk headers and JSON chunk
+/// are read, never the binary chunk, which is the size of the frames.
+fn parse_container_with<'a>(
+    len: usize,
+    mut get: impl FnMut(std::ops::Range<usize>) -> Result<Option<Cow<'a, [u8]>>, GltfError>,
+    name: &str,
+) -> Result<(Value, Option<std::ops::Range<usize>>, bool), GltfError> {
     let err = |path: &str, msg: String| GltfError::new(name, path, msg);
-    let (json_bytes, bin, glb) = if bytes.len() >= 4 && &bytes[..4] == GLB_MAGIC {
-        let version = le_u32(bytes, 4).ok_or_else(|| err("", "truncated GLB header (12 bytes needed)".into()))?;
-        let length = le_u32(bytes, 8).ok_or_else(|| err("", "truncated GLB header (12 bytes needed)".into()))? as usize;
+    let mut u32_at = |at: usize| -> Result<Option<u32>, GltfError> {
+        let Some(end) = at.checked_add(4) else { return Ok(None) };
+        Ok(get(at..end)?.map(|s| u32::from_le_bytes([s[0], s[1], s[2], s[3]])))
+    };
+    let is_glb = u32_at(0)? == Some(u32::from_le_bytes(*GLB_MAGIC));
+    let (json_range, bin, glb) = if is_glb {
+        let version = u32_at(4)?.ok_or_else(|| err("", "truncated GLB header (12 bytes needed)".into()))?;
+        let length = u32_at(8)?.ok_or_else(|| err("", "truncated GLB header (12 bytes needed)".into()))? as usize;
         if version != 2 {
             return Err(err("", format!("GLB version 2 required, found {version}")));
         }
-        if length > bytes.len() {
-            return Err(err("", format!("truncated GLB: header says {length} bytes, file has {}", bytes.len())));
+        if length > len {
+            return Err(err("", format!("truncated GLB: header says {length} bytes, file has {len}")));
         }
         let mut at = 12;
         let mut json_chunk = None;
         let mut bin_chunk = None;
         while at < length {
-            let (Some(clen), Some(ctype)) = (le_u32(bytes, at), le_u32(bytes, at + 4)) else {
+            let (Some(clen), Some(ctype)) = (u32_at(at)?, u32_at(at + 4)?) else {
                 return Err(err("", format!("truncated GLB chunk header at byte {at}")));
             };
             let start = at + 8;
@@ -202,7 +214,7 @@ fn parse_container(bytes: &[u8], name: &str) -> Result<(Value, Option<std::ops::
                 err("", format!("GLB chunk at byte {at} ({clen} bytes) runs past the end of the file ({length} bytes)"))
             })?;
             match ctype {
-                CHUNK_JSON if json_chunk.is_none() && at == 12 => json_chunk = Some(&bytes[start..end]),
+                CHUNK_JSON if json_chunk.is_none() && at == 12 => json_chunk = Some(start..end),
                 CHUNK_BIN if bin_chunk.is_none() && json_chunk.is_some() => bin_chunk = Some(start..end),
                 CHUNK_JSON | CHUNK_BIN => return Err(err("", format!("unexpected GLB chunk at byte {at}"))),
                 _ => {} // unknown chunks are skipped, as the spec asks
@@ -212,21 +224,33 @@ fn parse_container(bytes: &[u8], name: &str) -> Result<(Value, Option<std::ops::
         let json_chunk = json_chunk.ok_or_else(|| err("", "GLB has no JSON chunk".into()))?;
         (json_chunk, bin_chunk, true)
     } else {
-        (bytes, None, false)
+        (0..len, None, false)
     };
-    let json: Value = serde_json::from_slice(json_bytes).map_err(|e| err("", format!("invalid JSON: {e}")))?;
+    // Within `length` ≤ `len`, or the whole container: present.
+    let json_bytes = get(json_range)?.unwrap_or_default();
+    let json: Value = serde_json::from_slice(&json_bytes).map_err(|e| err("", format!("invalid JSON: {e}")))?;
     if !json.is_object() {
         return Err(err("", "the document is not a JSON object".into()));
     }
     Ok((json, bin, glb))
 }
 
+/// The folder a file's relative URIs resolve against, and its name for messages.
+fn file_names(path: &Path) -> (Option<PathBuf>, String) {
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| path.display().to_string());
+    let base = path.parent().map(|p| if p.as_os_str().is_empty() { PathBuf::from(".") } else { p.to_path_buf() });
+    (base, name)
+}
+
 /// A file's bytes, the folder its relative URIs resolve against, and its name for messages.
 fn read_file(path: &Path) -> Result<(Vec<u8>, Option<PathBuf>, String), GltfError> {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| path.display().to_string());
-    let bytes = std::fs::read(path).map_err(|e| GltfError::new(&path.display().to_string(), "", format!("cannot read: {e}")))?;
-    let base = path.parent().map(|p| if p.as_os_str().is_empty() { PathBuf::from(".") } else { p.to_path_buf() });
+    let (base, name) = file_names(path);
+    let bytes = std::fs::read(path).map_err(|e| cannot_read(path, e))?;
     Ok((bytes, base, name))
+}
+
+fn cannot_read(path: &Path, e: std::io::Error) -> GltfError {
+    GltfError::new(&path.display().to_string(), "", format!("cannot read: {e}"))
 }
 
 fn decode_data_uri(uri: &str) -> Option<Vec<u8>> {
@@ -262,10 +286,21 @@ impl Document {
             Ok(m) if m.is_file() => m,
             _ => return Document::load(path),
         };
-        let stamp = (meta.len(), meta.modified().ok());
-        let (bytes, base, name) = read_file(path)?;
-        let (json, bin, glb) = parse_container(&bytes, &name)?;
-        drop(bytes);
+        let (Ok(len), stamp) = (usize::try_from(meta.len()), (meta.len(), meta.modified().ok())) else {
+            return Document::load(path);
+        };
+        let (base, name) = file_names(path);
+        let mut file = std::fs::File::open(path).map_err(|e| cannot_read(path, e))?;
+        let read = |r: std::ops::Range<usize>| -> Result<Option<Cow<'static, [u8]>>, GltfError> {
+            use std::io::{Read, Seek, SeekFrom};
+            if r.end > len {
+                return Ok(None);
+            }
+            let mut out = vec![0u8; r.len()];
+            file.seek(SeekFrom::Start(r.start as u64)).and_then(|_| file.read_exact(&mut out)).map_err(|e| cannot_read(path, e))?;
+            Ok(Some(Cow::Owned(out)))
+        };
+        let (json, bin, glb) = parse_container_with(len, read, &name)?;
         let bin = bin.map(|r| Bin::OnDisk(OnDisk { file: path.to_path_buf(), start: r.start as u64, len: r.len(), stamp }));
         let mut doc = Document::with_buffers(json, bin, glb, base.as_deref(), &name)?;
         doc.path = Some(path.to_path_buf());
@@ -1183,6 +1218,48 @@ mod tests {
         std::fs::OpenOptions::new().write(true).open(&path).unwrap().set_len(len - 6).unwrap();
         let e = read_accessor_f32(&deferred, 2).unwrap_err().to_string();
         assert!(e.contains("cannot read bytes") && e.contains("t.glb") && e.contains("bufferViews[1]") && e.contains("changed"), "{e}");
+    }
+
+    /// `load_deferred` walks a GLB's chunk headers in the file instead of reading it whole:
+    /// every prefix of a GLB, and each byte of its header and chunk headers changed, fails or
+    /// loads with `load`'s result, message for message.
+    #[test]
+    fn a_deferred_load_reads_the_containers_of_a_loaded_one() {
+        let mut doc = Document::from_slice(br#"{"asset":{"version":"2.0"}}"#, None, "t.glb").unwrap();
+        let v = doc.add_buffer_view(&[1, 2, 3, 4, 5, 6, 7, 8], None);
+        doc.add_accessor(json!({"bufferView": v, "componentType": 5121, "count": 8, "type": "SCALAR"}));
+        let glb = doc.to_glb().unwrap();
+        let json_len = u32::from_le_bytes([glb[12], glb[13], glb[14], glb[15]]) as usize;
+        let bin_header = 20 + json_len;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.glb");
+        let same = |bytes: &[u8], what: &str| {
+            std::fs::write(&path, bytes).unwrap();
+            match (Document::load(&path), Document::load_deferred(&path)) {
+                (Ok(a), Ok(mut b)) => {
+                    b.read_deferred().unwrap();
+                    assert_eq!((&a.json, &a.buffers, a.glb), (&b.json, &b.buffers, b.glb), "{what}");
+                }
+                (Err(a), Err(b)) => assert_eq!(a.to_string(), b.to_string(), "{what}"),
+                (a, b) => panic!("{what}: load gave {:?}, load_deferred {:?}", a.map(|_| ()), b.map(|_| ())),
+            }
+        };
+        for cut in 0..=glb.len() {
+            same(&glb[..cut], &format!("the first {cut} bytes"));
+        }
+        // A chunk after the binary one, which both skip.
+        let mut extra = glb.clone();
+        extra.extend_from_slice(&[4, 0, 0, 0, b'X', b'T', b'R', b'A', 0, 0, 0, 0]);
+        let total = extra.len() as u32;
+        extra[8..12].copy_from_slice(&total.to_le_bytes());
+        same(&extra, "an unknown chunk at the end");
+        for at in (0..20).chain(bin_header..bin_header + 8) {
+            for flip in [0x01u8, 0x80, 0xff] {
+                let mut bad = extra.clone();
+                bad[at] ^= flip;
+                same(&bad, &format!("byte {at} ^ {flip:#x}"));
+            }
+        }
     }
 
     #[test]

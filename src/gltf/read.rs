@@ -462,15 +462,9 @@ fn load_prim(doc: &Document, m: usize, p: usize, with_targets: bool, with_skin: 
         for (k, t) in arr(pj, "targets").iter().enumerate() {
             let tp = format!("{path}.targets[{k}]");
             match get_index(t, "POSITION", &doc.name, &tp)? {
-                Some(a) => {
-                    // Checked here (so that a bad target is named whether or not a frame uses
-                    // it), read again when a frame needs it.
-                    let d = read_target(doc, a, &tp)?;
-                    if d.len() != positions.len() {
-                        return Err(doc.err(&tp, format!("POSITION has {} elements, the primitive has {v} vertices", d.len() / 3)));
-                    }
-                    targets.accessors.push(Some((a, tp)));
-                }
+                // Read (and checked) when a frame first needs it; one that no frame needs is
+                // checked after the frames ([`Targets::check_unused`]).
+                Some(a) => targets.accessors.push(Some((a, tp))),
                 None => targets.accessors.push(None), // no position delta: contributes nothing
             }
         }
@@ -739,8 +733,12 @@ fn frame_times(doc: &Document, clip: &Clip, layout: Layout, node: usize, opts: &
 /// The morph targets' POSITION deltas of a primitive, read when a frame first needs one and
 /// dropped after the last frame that does: a clip stored as one target per frame would
 /// otherwise be held twice while it is read (as targets and as frames).
-fn read_target(doc: &Document, accessor: usize, path: &str) -> Result<Vec<f32>, GltfError> {
-    Ok(read_finite(doc, accessor, 3, &format!("{path}.POSITION"))?.values)
+fn read_target(doc: &Document, accessor: usize, path: &str, base: &[f32]) -> Result<Vec<f32>, GltfError> {
+    let d = read_finite(doc, accessor, 3, &format!("{path}.POSITION"))?.values;
+    if d.len() != base.len() {
+        return Err(doc.err(path, format!("POSITION has {} elements, the primitive has {} vertices", d.len() / 3, base.len() / 3)));
+    }
+    Ok(d)
 }
 
 #[derive(Default)]
@@ -749,8 +747,9 @@ struct Targets {
     accessors: Vec<Option<(usize, String)>>,
     /// The deltas of the targets read and still needed (one slot per target, from [`Targets::plan`]).
     held: Vec<Option<Vec<f32>>>,
-    /// Per target, the last frame with a non-zero weight (see [`Targets::plan`]).
-    last_use: Vec<usize>,
+    /// Per target, the last frame with a non-zero weight (see [`Targets::plan`]); `None`
+    /// where no frame gives it one.
+    last_use: Vec<Option<usize>>,
 }
 
 impl Targets {
@@ -765,14 +764,25 @@ impl Targets {
     /// Notes, from the weights of every frame, after which frame each target can go.
     fn plan(&mut self, weights: &[Vec<f32>]) {
         self.held = vec![None; self.len()];
-        self.last_use = vec![0; self.len()];
+        self.last_use = vec![None; self.len()];
         for (f, w) in weights.iter().enumerate() {
             for (k, &wk) in w.iter().enumerate().take(self.len()) {
                 if wk != 0.0 {
-                    self.last_use[k] = f;
+                    self.last_use[k] = Some(f);
                 }
             }
         }
+    }
+
+    /// Reads the targets that no frame used, so that a bad one is named whether or not a
+    /// frame needs it, as the used ones were when they were read.
+    fn check_unused(&self, doc: &Document, base: &[f32]) -> Result<(), GltfError> {
+        for (target, last) in self.accessors.iter().zip(&self.last_use) {
+            if let (Some((accessor, path)), None) = (target, last) {
+                read_target(doc, *accessor, path, base)?;
+            }
+        }
+        Ok(())
     }
 
     /// Frame `f`: `base + Σ wₖ·dₖ`, summed in f32 over the targets with non-zero weight in
@@ -785,7 +795,7 @@ impl Targets {
                 continue;
             }
             if self.held[k].is_none() {
-                self.held[k] = Some(read_target(doc, *accessor, path)?);
+                self.held[k] = Some(read_target(doc, *accessor, path, base)?);
             }
             let d = self.held[k].as_deref().unwrap_or_default();
             if d.is_empty() {
@@ -797,7 +807,7 @@ impl Targets {
             }
         }
         for (held, &last) in self.held.iter_mut().zip(&self.last_use) {
-            if last <= f {
+            if last.is_some_and(|l| l <= f) {
                 *held = None;
             }
         }
@@ -832,6 +842,7 @@ pub fn read_animation(doc: &Document, r: &AnimationRef, opts: &ReadOptions) -> R
             for (f, w) in ws.iter().enumerate() {
                 g.targets.morph_frame(doc, f, &g.positions, w, &mut pos)?;
             }
+            g.targets.check_unused(doc, &g.positions)?;
             (times, pos, g.triangles)
         }
         Layout::Skinned | Layout::SkinnedMorph => read_skinned(doc, r, &clip, node, opts)?,
@@ -943,6 +954,7 @@ fn read_skinned(doc: &Document, r: &AnimationRef, clip: &Clip, node: usize, opts
             out.extend([acc.x as f32, acc.y as f32, acc.z as f32]);
         }
     }
+    g.targets.check_unused(doc, &g.positions)?;
     Ok((times, out, g.triangles))
 }
 

@@ -81,6 +81,38 @@ fn nan_in_positions() {
     assert!(e.contains("meshes[0].primitives[0].attributes.POSITION: accessors[1]: element 1 component 0 is not finite"), "{e}");
 }
 
+/// A morph target is read when a frame first needs it, and one that no frame needs after the
+/// frames: a bad target is named whichever it is.
+#[test]
+fn bad_targets_are_named_whether_or_not_a_frame_uses_them() {
+    // Target 0 used by frame 1 only (weights 0 0, 1 0, 0 1), then by no frame (0 0, 0 1, 0 1).
+    let unused = |doc: &mut Document| {
+        let ov = doc.add_buffer_view(&f32_bytes(&[0.0, 0.0, 0.0, 1.0, 0.0, 1.0]), None);
+        doc.json["accessors"][5]["bufferView"] = json!(ov);
+    };
+    for target_used in [true, false] {
+        let mut doc = small();
+        if !target_used {
+            unused(&mut doc);
+        }
+        let nan = doc.add_buffer_view(&f32_bytes(&[0.1, 0.1, 0.1, 0.1, f32::NAN, 0.1, 0.1, 0.1, 0.1]), None);
+        doc.json["accessors"][2]["bufferView"] = json!(nan);
+        let e = read_all(&reparse(&doc)).unwrap_err();
+        assert!(e.contains("meshes[0].primitives[0].targets[0].POSITION: accessors[2]: element 1 component 1 is not finite"), "{e}");
+
+        let mut doc = small();
+        if !target_used {
+            unused(&mut doc);
+        }
+        doc.json["accessors"][2]["count"] = json!(2);
+        let e = read_all(&reparse(&doc)).unwrap_err();
+        assert!(e.contains("meshes[0].primitives[0].targets[0]: POSITION has 2 elements, the primitive has 3 vertices"), "{e}");
+    }
+    let mut doc = small();
+    unused(&mut doc);
+    assert_eq!(read_all(&reparse(&doc)), Ok(1), "an unused target that is fine");
+}
+
 #[test]
 fn truncated_glb_and_every_prefix() {
     let bytes = small().to_glb().unwrap();
