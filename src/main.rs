@@ -505,9 +505,9 @@ fn run(command: Command) -> Result<()> {
         Command::Convert { input, output, read } => {
             let t = Instant::now();
             // The input's morph targets are written again from the frames: not held twice.
+            refuse_inputs(&output, &[&input])?;
             let l = pipeline::load_replacing(&input, &read.options()).map_err(|e| e.to_string())?;
-            let doc = pipeline::to_per_frame(&l).map_err(|e| e.to_string())?;
-            save(&doc, &output, &[&input])?;
+            pipeline::convert_to_file(&l, &output).map_err(|e| e.to_string())?;
             let size = std::fs::metadata(&output).map(|m| m.len()).unwrap_or(0);
             println!("{} -> {}: {} animation(s), {size} B, {:.2}s", input.display(), output.display(), l.items.len(), t.elapsed().as_secs_f64());
             Ok(())
@@ -649,9 +649,9 @@ fn run(command: Command) -> Result<()> {
                         other => other.clone(),
                     };
                     let r = (|| {
+                        refuse_inputs(&out, &[input])?;
                         let l = pipeline::load_replacing(input, &opts).map_err(|e| e.to_string())?;
-                        let (doc, reports) = pipeline::encode_owned(l, &settings, &input.display().to_string(), fallback).map_err(|e| e.to_string())?;
-                        save(&doc, &out, &[input])?;
+                        let reports = pipeline::encode_to_file(l, &settings, &input.display().to_string(), fallback, &out).map_err(|e| e.to_string())?;
                         let size = std::fs::metadata(&out).map(|m| m.len()).unwrap_or(0);
                         Ok((out, size, reports))
                     })();

@@ -131,17 +131,40 @@ fn document_for(anim: &Animation, name: &str) -> (Document, AnimationRef) {
     (doc, r)
 }
 
-/// The input in the standard per-frame layout.
+/// The input in the standard per-frame layout: the document without the frames' data, then
+/// that data at the end of buffer 0 ([`extension::write_frames_data`]).
 pub fn to_per_frame(loaded: &Loaded) -> Result<Document, Error> {
-    to_per_frame_with(loaded, true)
+    let (mut doc, bases) = per_frame_shell(loaded)?;
+    let slots = extension::locate(&doc, &loaded.items)?;
+    extension::write_frames_data(&mut doc, &loaded.items, &slots, &bases, None)?;
+    Ok(doc)
 }
 
-/// [`to_per_frame`]; without `with_frames`, the frames' accessors without their data
-/// (see [`gltf::write_per_frame_with`]).
-fn to_per_frame_with(loaded: &Loaded, with_frames: bool) -> Result<Document, Error> {
-    let mut doc = loaded.doc.clone_with_room(gltf::per_frame_room_with(&loaded.items, with_frames));
-    gltf::write_per_frame_with(&mut doc, &loaded.items, with_frames)?;
-    Ok(doc)
+/// `coddyac convert`: [`to_per_frame`] saved to `path` (`.glb` or `.gltf`), atomically, with
+/// the frames' data written to a file beside `path` as it is made rather than into memory
+/// beside the frames (as [`decode_to_file`] does). The same file as `to_per_frame`'s saved.
+pub fn convert_to_file(loaded: &Loaded, path: &Path) -> Result<(), Error> {
+    loaded.doc.output_kind(path)?;
+    // Without positional writes (`extension::write_at`), in memory.
+    if !cfg!(any(unix, windows)) {
+        to_per_frame(loaded)?.save(path)?;
+        return Ok(());
+    }
+    let (mut doc, bases) = per_frame_shell(loaded)?;
+    let slots = extension::locate(&doc, &loaded.items)?;
+    let mut tail = ViewsFile::create(path)?;
+    let len = extension::write_frames_data(&mut doc, &loaded.items, &slots, &bases, Some(&tail.file))?;
+    doc.save_with_tail(path, &mut tail.file, len)?;
+    Ok(())
+}
+
+/// The input in the per-frame layout without the frames' data (the accessors' count, type
+/// and bounds only), and the bases that data is written from (see
+/// [`gltf::write_per_frame_with`]).
+fn per_frame_shell(loaded: &Loaded) -> Result<(Document, gltf::Bases), Error> {
+    let mut doc = loaded.doc.clone_with_room(gltf::per_frame_room_with(&loaded.items, false));
+    let bases = gltf::write_per_frame_with(&mut doc, &loaded.items, false)?;
+    Ok((doc, bases))
 }
 
 impl Loaded {
@@ -385,29 +408,53 @@ pub fn encode_with(loaded: &Loaded, params: &Params, file: &str, fallback: bool)
 
 /// [`encode_with`] with the settings fixed or found by rate control.
 pub fn encode_settings(loaded: &Loaded, settings: &Settings, file: &str, fallback: bool) -> Result<(Document, Vec<ItemReport>), Error> {
-    if settings.reorder_vertices() {
-        encode_in_order(&reorder_vertices(loaded, file)?, settings, file, fallback)
+    let (doc, reports, _) = if settings.reorder_vertices() {
+        encode_in_order(&reorder_vertices(loaded, file)?, settings, file, fallback, None)?
     } else {
-        encode_in_order(loaded, settings, file, fallback)
-    }
+        encode_in_order(loaded, settings, file, fallback, None)?
+    };
+    Ok((doc, reports))
 }
 
 /// [`encode_settings`] taking the input, which is then renumbered in place (no second copy
 /// of the frames).
 pub fn encode_owned(loaded: Loaded, settings: &Settings, file: &str, fallback: bool) -> Result<(Document, Vec<ItemReport>), Error> {
     let loaded = if settings.reorder_vertices() { into_coding_order(loaded, file)? } else { loaded };
-    encode_in_order(&loaded, settings, file, fallback)
+    let (doc, reports, _) = encode_in_order(&loaded, settings, file, fallback, None)?;
+    Ok((doc, reports))
 }
 
-/// [`encode_settings`] of an input already in the order asked (renumbered or not).
-fn encode_in_order(loaded: &Loaded, settings: &Settings, file: &str, fallback: bool) -> Result<(Document, Vec<ItemReport>), Error> {
+/// `coddyac encode`: [`encode_owned`] saved to `path` (`.glb` or `.gltf`), atomically; with
+/// `fallback`, the frames' data goes to a file beside `path` as it is made (as
+/// [`decode_to_file`]'s does) rather than into memory beside the frames. The same file as
+/// [`encode_owned`]'s document saved.
+pub fn encode_to_file(loaded: Loaded, settings: &Settings, file: &str, fallback: bool, path: &Path) -> Result<Vec<ItemReport>, Error> {
+    loaded.doc.output_kind(path)?;
+    let loaded = if settings.reorder_vertices() { into_coding_order(loaded, file)? } else { loaded };
+    // Without positional writes (`extension::write_at`), in memory.
+    if !fallback || !cfg!(any(unix, windows)) {
+        let (doc, reports, _) = encode_in_order(&loaded, settings, file, fallback, None)?;
+        drop(loaded);
+        doc.save(path)?;
+        return Ok(reports);
+    }
+    let mut tail = ViewsFile::create(path)?;
+    let (doc, reports, len) = encode_in_order(&loaded, settings, file, fallback, Some(&tail.file))?;
+    drop(loaded);
+    doc.save_with_tail(path, &mut tail.file, len)?;
+    Ok(reports)
+}
+
+/// [`encode_settings`] of an input already in the order asked (renumbered or not); with
+/// `fallback` and `tail`, the frames' data goes to `tail` (see
+/// [`extension::write_frames_data`]), whose length is returned beside the document.
+fn encode_in_order(loaded: &Loaded, settings: &Settings, file: &str, fallback: bool, tail: Option<&std::fs::File>) -> Result<(Document, Vec<ItemReport>, u64), Error> {
     // The per-frame document without the frames' data (what `attach` leaves of them): the slots
     // come from it and the streams go into it at the end. With `fallback` the file keeps the
-    // frames, and that document is built in full at the end instead (holding it through the
-    // coding and the report's decodes would cost the frames' size again at the peak).
-    let shell = to_per_frame_with(loaded, false)?;
+    // frames, whose data is written into it after the streams (holding it through the coding
+    // and the report's decodes would cost the frames' size again at the peak).
+    let (shell, bases) = per_frame_shell(loaded)?;
     let slots = extension::locate(&shell, &loaded.items)?;
-    let mut shell = if fallback { None } else { Some(shell) };
     let cerr = |source| Error::Codec { file: file.to_string(), source };
     let merr = |source| Error::Metrics { file: file.to_string(), source };
     /// One item's stream and what its report needs, without keeping a copy of the frames
@@ -538,19 +585,18 @@ fn encode_in_order(loaded: &Loaded, settings: &Settings, file: &str, fallback: b
         });
     }
     // The accessors' min/max describe what a decoder gives by default.
-    let mut doc = match shell.take() {
-        Some(d) => d,
-        None => to_per_frame(loaded)?,
-    };
+    let mut doc = shell;
     let mut attachments = Vec::with_capacity(coded.len());
-    for (slots, c) in slots.into_iter().zip(coded) {
+    for (slots, c) in slots.iter().cloned().zip(coded) {
         let internal = |what: &str| Error::Input(format!("{file}: internal: {what} of meshes[{}].primitives[{}] missing", slots.mesh, slots.primitive));
         let frame0 = position_of(&c).cloned().ok_or_else(|| internal("the default frame 0"))?;
         let target_bounds = c.target_bounds.ok_or_else(|| internal("the target bounds"))?;
         attachments.push(extension::BoundedAttachment { slots, stream: c.encoded.bytes, frame0, target_bounds });
     }
     extension::attach_bounded(&mut doc, &attachments, fallback)?;
-    Ok((doc, reports))
+    drop(attachments);
+    let tail_len = if fallback { extension::write_frames_data(&mut doc, &loaded.items, &slots, &bases, tail)? } else { 0 };
+    Ok((doc, reports, tail_len))
 }
 
 /// The input with the vertices of every animated primitive renumbered into the order the

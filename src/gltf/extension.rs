@@ -772,6 +772,81 @@ pub fn fill(doc: &mut Document, decoded: &[(StreamRef, Animation)]) -> Result<()
     fill_windows(doc, &windows)
 }
 
+/// The frames' data that [`super::write_per_frame_with`]`(.., false)` left out (each item's
+/// base POSITION and morph-target deltas, as [`super::write_per_frame`] writes them), written
+/// into `doc`, the document made from it (`convert`) and maybe attached since (`encode
+/// --fallback`): the accessors are found again through `slots` ([`locate`]'s of that document) and `bases` (what
+/// `write_per_frame_with` returned). The views go to the end of buffer 0, primitive by
+/// primitive, the base first, then each item's targets in frame order; with `tail`, their
+/// bytes go to that file instead, as [`Document::save_with_tail`] takes them (the document
+/// is the same). Returns how many bytes went there.
+pub fn write_frames_data(
+    doc: &mut Document,
+    items: &[(AnimationRef, Animation)],
+    slots: &[FrameSlots],
+    bases: &write::Bases,
+    tail: Option<&std::fs::File>,
+) -> Result<u64, GltfError> {
+    let mut by_primitive: BTreeMap<(usize, usize), Vec<usize>> = BTreeMap::new();
+    for (i, s) in slots.iter().enumerate().take(items.len()) {
+        by_primitive.entry((s.mesh, s.primitive)).or_default().push(i);
+    }
+    let held = doc.buffers.first().map_or(0, Vec::len);
+    let mut end = held;
+    let mut put = |doc: &mut Document, accessor: usize, values: &[f32], path: &str| -> Result<(), GltfError> {
+        if accessor >= doc.list("accessors").len() {
+            return Err(doc.err(path, format!("accessor {accessor} out of range")));
+        }
+        let bytes = write::bytes_of(values);
+        let view = match tail {
+            None => doc.add_buffer_view(&bytes, Some(ARRAY_BUFFER)),
+            Some(file) => {
+                let (view, offset) = doc.add_buffer_view_deferred(&mut end, bytes.len(), Some(ARRAY_BUFFER));
+                let shown = doc.name.clone();
+                write_at(file, &bytes, (offset - held) as u64).map_err(|e| GltfError::new(&shown, path, format!("cannot write the frames' data: {e}")))?;
+                view
+            }
+        };
+        // Added last, so that stripping it again ([`attach`]) gives back the accessor as
+        // `write_per_frame_with` wrote it without data (a removal moves the last key).
+        let a = accessor_mut(doc, accessor);
+        a.remove("byteOffset");
+        a.insert("bufferView".into(), json!(view));
+        Ok(())
+    };
+    if tail.is_none() {
+        // Room for every view (padding included), so that buffer 0 is not reallocated on the way.
+        let need: usize = by_primitive
+            .iter()
+            .map(|(key, list)| (bases.get(key).map_or(0, Vec::len) * 4 + 3) * (1 + list.iter().map(|&i| slots[i].frame_count).sum::<usize>()))
+            .sum();
+        if let Some(b) = doc.buffers.first_mut() {
+            b.reserve_exact(need);
+        }
+    }
+    for ((m, p), list) in by_primitive {
+        let path = format!("meshes[{m}].primitives[{p}]");
+        let base = bases.get(&(m, p)).ok_or_else(|| doc.err(&path, "internal: no base POSITION for the frames' data"))?;
+        let prim = doc.json.pointer(&format!("/meshes/{m}/primitives/{p}")).cloned().ok_or_else(|| doc.err(&path, "no such primitive"))?;
+        let position = index(&prim, "/attributes/POSITION").ok_or_else(|| doc.err(&path, "attributes.POSITION missing"))?;
+        let targets: Vec<usize> =
+            arr(&prim, "targets").iter().map(|t| index(t, "/POSITION")).collect::<Option<_>>().ok_or_else(|| doc.err(&path, "a target has no POSITION"))?;
+        put(doc, position, base, &format!("{path}.attributes.POSITION"))?;
+        for i in list {
+            let (s, a) = (&slots[i], &items[i].1);
+            if a.vertex_count * 3 != base.len() || a.frame_count != s.frame_count {
+                return Err(doc.err(&path, format!("internal: item {i} does not fit its slots")));
+            }
+            for k in 0..s.frame_count {
+                let Some(t) = s.target_of(k) else { continue };
+                let acc = *targets.get(t).ok_or_else(|| doc.err(&path, format!("target {t} out of range")))?;
+                put(doc, acc, &write::deltas(base, a.frame(k)).0, &format!("{path}.targets[{t}].POSITION"))?;
+            }
+        }
+    }
+    Ok(if tail.is_some() { (end - held) as u64 } else { 0 })
+}
+
 /// [`fill`] with each stream's frames from a [`FrameWindows`] (the same document).
 pub fn fill_windows(doc: &mut Document, decoded: &[(&StreamRef, &dyn FrameWindows)]) -> Result<(), GltfError> {
     fill_windows_to(doc, decoded, None).map(|_| ())

@@ -24,7 +24,7 @@ pub mod extension;
 pub mod reorder;
 pub use accessor::{read_accessor_f32, read_accessor_u32, AccessorData};
 pub use read::{find_animations, read_animation, AnimationRef, Layout, ReadOptions};
-pub use write::{document_from_animation, per_frame_room, per_frame_room_with, write_per_frame, write_per_frame_with};
+pub use write::{document_from_animation, per_frame_room, per_frame_room_with, write_per_frame, write_per_frame_with, Bases};
 
 use base64::Engine as _;
 use serde_json::{json, Map, Value};
@@ -276,8 +276,9 @@ impl Document {
         Ok(doc)
     }
 
-    /// [`Document::load`] that leaves a GLB's binary chunk in the file (checked as `load`
-    /// checks it, then dropped from memory): accessors read their bytes from the file until
+    /// [`Document::load`] that leaves a GLB's binary chunk in the file: only the header, the
+    /// chunk headers and the JSON chunk are read (and checked as `load` checks them, with the
+    /// same errors); accessors read their bytes from the file until
     /// [`Document::compact`] or [`Document::read_deferred`] brings buffer 0 into memory, which
     /// must come before anything else looks at `buffers` or edits the document. A `.gltf`,
     /// or what is not a regular file (a pipe cannot be read twice), loads as with `load`.

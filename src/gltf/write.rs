@@ -157,7 +157,7 @@ fn choose_base(frames: &[&[f32]], rest: &[f32]) -> Vec<f32> {
 }
 
 /// Deltas of frame `frame` against `base`; returns whether all are exact.
-fn deltas(base: &[f32], frame: &[f32]) -> (Vec<f32>, bool) {
+pub(super) fn deltas(base: &[f32], frame: &[f32]) -> (Vec<f32>, bool) {
     let mut exact = true;
     let d = base
         .iter()
@@ -188,7 +188,7 @@ fn min_max(values: &[f32], comps: usize) -> (Vec<f32>, Vec<f32>) {
     }
 }
 
-fn bytes_of(values: &[f32]) -> Vec<u8> {
+pub(super) fn bytes_of(values: &[f32]) -> Vec<u8> {
     values.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
 
@@ -250,15 +250,22 @@ pub fn per_frame_room_with(items: &[(AnimationRef, Animation)], with_frames: boo
 }
 
 pub fn write_per_frame(doc: &mut Document, items: &[(AnimationRef, Animation)]) -> Result<(), GltfError> {
-    write_per_frame_with(doc, items, true)
+    write_per_frame_with(doc, items, true).map(|_| ())
 }
+
+/// The base POSITION that [`write_per_frame_with`] chose for each primitive it wrote, by
+/// (mesh, primitive), when it wrote them without the frames' data: what
+/// [`super::extension::write_frames_data`] needs to write that data later.
+pub type Bases = BTreeMap<(usize, usize), Vec<f32>>;
 
 /// [`write_per_frame`]; without `with_frames` the base POSITION and the morph targets of the
 /// items' primitives get their accessors (count, type, min/max) but no data: the document then
 /// reads as the per-frame one once [`super::extension::attach`] has stripped that data (the
 /// times and weights are written in full: `extension::locate` reads them). For encoding without
-/// a fallback, where the frames' data would be written only to be dropped again.
-pub fn write_per_frame_with(doc: &mut Document, items: &[(AnimationRef, Animation)], with_frames: bool) -> Result<(), GltfError> {
+/// a fallback, where the frames' data would be written only to be dropped again, and for
+/// encoding with one, where [`super::extension::write_frames_data`] writes it at the end
+/// (returned: the bases that takes; empty `with_frames`).
+pub fn write_per_frame_with(doc: &mut Document, items: &[(AnimationRef, Animation)], with_frames: bool) -> Result<Bases, GltfError> {
     let n_nodes = doc.list("nodes").len();
     // Check the items against the document before changing anything.
     let mut by_mesh: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
@@ -290,6 +297,7 @@ pub fn write_per_frame_with(doc: &mut Document, items: &[(AnimationRef, Animatio
     let mut remove_in_clip: BTreeMap<usize, HashSet<(usize, String)>> = BTreeMap::new();
     let mut weights_nodes_everywhere: HashSet<usize> = HashSet::new();
 
+    let mut bases = Bases::new();
     for (&m, idxs) in &by_mesh {
         let mpath = format!("meshes[{m}]");
         // Clips of this mesh in order of appearance.
@@ -356,6 +364,9 @@ pub fn write_per_frame_with(doc: &mut Document, items: &[(AnimationRef, Animatio
             let from_frame0 = base.iter().zip(frames[0]).all(|(a, b)| a.to_bits() == b.to_bits());
             let plan = Plan { base, anims: row.iter().map(|i| i.expect("checked")).collect(), from_frame0 };
             plans.insert(p, plan);
+        }
+        if !with_frames {
+            bases.extend(plans.iter().map(|(&p, plan)| ((m, p), plan.base.clone())));
         }
         // A single frame still gets one target (zero deltas) and a one-key clip, so that it
         // reads back as an animation of one frame rather than as an invalid empty accessor.
@@ -573,7 +584,8 @@ pub fn write_per_frame_with(doc: &mut Document, items: &[(AnimationRef, Animatio
     }
     prune_animations(doc)?;
     drop_meshes(doc, &detached_meshes);
-    doc.compact()
+    doc.compact()?;
+    Ok(bases)
 }
 
 /// A new document holding one animation (e.g. an OBJ/PLY sequence) in the per-frame

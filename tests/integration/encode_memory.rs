@@ -188,6 +188,24 @@ fn encode_command_peak_stays_below_three_times_the_frames() {
     }
 }
 
+/// `coddyac encode --fallback` and `coddyac convert` on samba: the frames' data goes to a file
+/// beside the output as it is written. They peaked at 2.77–2.88× and 2.41× the float32 frames
+/// while it was built in buffer 0 beside the frames; 2.0× and 1.4× since (2 cores, this
+/// machine). The bounds, 2.4× and 1.9×, fail if it is held in memory again.
+#[test]
+fn fallback_and_convert_peaks_leave_the_frames_data_on_disk() {
+    let Some(e) = samba_encode(&["--fallback"]) else { return };
+    let ratio = e.kib * 1024.0 / e.frames_bytes;
+    assert!(ratio < 2.4, "encode --fallback peak {:.1} MiB = {ratio:.2}× the float32 frames", e.kib / 1024.0);
+    assert!(std::fs::metadata(&e.out).unwrap().len() as f64 > e.frames_bytes, "the fallback file holds the frames");
+    let Some(input) = support::shared_file("samba/samba.glb") else { return };
+    let converted = e.out.with_extension("converted.glb");
+    let (_, kib) = peak_of(&["convert".as_ref(), input.as_os_str(), "-o".as_ref(), converted.as_os_str()], e.out.parent().unwrap());
+    let ratio = kib * 1024.0 / e.frames_bytes;
+    assert!(ratio < 1.9, "convert peak {:.1} MiB = {ratio:.2}× the float32 frames", kib / 1024.0);
+    assert!(std::fs::metadata(&converted).unwrap().len() as f64 > e.frames_bytes, "the converted file holds the frames");
+}
+
 /// The same with rate control (`--target-sted 0.01`; about 40 trials over several cluster counts
 /// since the search moves quarter bits): 5.1× (two analyses, each with up to 200 principal
 /// directions per cluster in f64), then 3.0–3.2× once the decompositions keep only the directions
@@ -197,4 +215,54 @@ fn encode_command_peak_stays_below_three_times_the_frames() {
 fn rate_control_peak_stays_near_three_times_the_frames() {
     let Some((mib, ratio)) = samba_encode_peak_ratio(&["--target-sted", "0.01"]) else { return };
     assert!(ratio < 3.5, "rate control peak {mib:.1} MiB = {ratio:.2}× the float32 frames");
+}
+
+/// `pipeline::encode_to_file`, as `coddyac encode` writes its output, gives the file that
+/// `encode_owned`'s document saved gives: with `fallback` the frames' data goes to a file
+/// beside the output as it is made instead of into memory, and the result is the same, as GLB
+/// and as `.gltf`. The project's samples always; several clips of a primitive (Fox), a skin
+/// (CesiumMan) and a `.gltf` input (MorphStressTest) where present.
+#[test]
+fn encoding_to_a_file_writes_the_document_encoding_gives() {
+    let mut files: Vec<_> = ["twisting_bar.glb", "waving_cloth.glb"].iter().map(|f| support::crate_root().join("samples").join(f)).collect();
+    for rel in ["Fox/Fox.glb", "CesiumMan/CesiumMan.glb", "MorphStressTest/MorphStressTest.gltf"] {
+        files.extend(support::shared_file(rel));
+    }
+    let opts = ReadOptions::default();
+    let settings = pipeline::Settings::Fixed(params());
+    let dir = tempfile::tempdir().unwrap();
+    for path in &files {
+        let name = path.display().to_string();
+        for fallback in [false, true] {
+            for ext in ["glb", "gltf"] {
+                let (expected, reports) = pipeline::encode_owned(pipeline::load_replacing(path, &opts).unwrap(), &settings, &name, fallback).unwrap();
+                let want = dir.path().join(format!("want.{ext}"));
+                expected.save(&want).unwrap();
+                let out = dir.path().join(format!("out.{ext}"));
+                let got = pipeline::encode_to_file(pipeline::load_replacing(path, &opts).unwrap(), &settings, &name, fallback, &out).unwrap();
+                assert!(std::fs::read(&out).unwrap() == std::fs::read(&want).unwrap(), "{name}, fallback {fallback}, .{ext}: the files differ");
+                assert_eq!(untimed(serde_json::to_value(&got).unwrap()), untimed(serde_json::to_value(&reports).unwrap()), "{name}: the reports differ");
+                let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().contains("tmp")).collect();
+                assert!(left.is_empty(), "{name}: temporary files left: {left:?}");
+            }
+        }
+        // `coddyac convert` the same way: `convert_to_file` gives `to_per_frame`'s document saved.
+        let loaded = pipeline::load_replacing(path, &opts).unwrap();
+        for ext in ["glb", "gltf"] {
+            let want = dir.path().join(format!("want.{ext}"));
+            pipeline::to_per_frame(&loaded).unwrap().save(&want).unwrap();
+            let out = dir.path().join(format!("out.{ext}"));
+            pipeline::convert_to_file(&loaded, &out).unwrap();
+            assert!(std::fs::read(&out).unwrap() == std::fs::read(&want).unwrap(), "{name}, convert to .{ext}: the files differ");
+        }
+    }
+}
+
+/// A report without its times (`…_seconds`), which differ from run to run.
+fn untimed(v: Value) -> Value {
+    match v {
+        Value::Object(o) => Value::Object(o.into_iter().filter(|(k, _)| !k.ends_with("seconds")).map(|(k, v)| (k, untimed(v))).collect()),
+        Value::Array(a) => Value::Array(a.into_iter().map(untimed).collect()),
+        x => x,
+    }
 }
