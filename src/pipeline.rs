@@ -160,10 +160,10 @@ pub fn convert_to_file(loaded: &Loaded, path: &Path) -> Result<(), Error> {
 
 /// The input in the per-frame layout without the frames' data (the accessors' count, type
 /// and bounds only), and the bases that data is written from (see
-/// [`gltf::write_per_frame_with`]).
+/// [`gltf::write_per_frame_without_data`]).
 fn per_frame_shell(loaded: &Loaded) -> Result<(Document, gltf::Bases), Error> {
-    let mut doc = loaded.doc.clone_with_room(gltf::per_frame_room_with(&loaded.items, false));
-    let bases = gltf::write_per_frame_with(&mut doc, &loaded.items, false)?;
+    let mut doc = loaded.doc.clone_with_room(gltf::per_frame_room(&loaded.items));
+    let bases = gltf::write_per_frame_without_data(&mut doc, &loaded.items)?;
     Ok((doc, bases))
 }
 

@@ -245,7 +245,7 @@ pub fn attach_with(doc: &mut Document, attachments: &[Attachment], fallback: boo
 
 /// [`attach_with`] from the streams' bounds (the `target_bounds` are not read with `fallback`).
 /// The document may be the per-frame one or one written without the frames' data
-/// ([`super::write_per_frame_with`]): both give the same file.
+/// ([`super::write_per_frame_without_data`]): both give the same file.
 pub fn attach_bounded(doc: &mut Document, attachments: &[BoundedAttachment], fallback: bool) -> Result<(), GltfError> {
     let strip = |doc: &mut Document, accessor: usize, min_max: Option<Bounds>| {
         if !fallback {
@@ -772,11 +772,11 @@ pub fn fill(doc: &mut Document, decoded: &[(StreamRef, Animation)]) -> Result<()
     fill_windows(doc, &windows)
 }
 
-/// The frames' data that [`super::write_per_frame_with`]`(.., false)` left out (each item's
+/// The frames' data that [`super::write_per_frame_without_data`] left out (each item's
 /// base POSITION and morph-target deltas, as [`super::write_per_frame`] writes them), written
 /// into `doc`, the document made from it (`convert`) and maybe attached since (`encode
 /// --fallback`): the accessors are found again through `slots` ([`locate`]'s of that document) and `bases` (what
-/// `write_per_frame_with` returned). The views go to the end of buffer 0, primitive by
+/// `write_per_frame_without_data` returned). The views go to the end of buffer 0, primitive by
 /// primitive, the base first, then each item's targets in frame order; with `tail`, their
 /// bytes go to that file instead, as [`Document::save_with_tail`] takes them (the document
 /// is the same). Returns how many bytes went there.
@@ -808,7 +808,7 @@ pub fn write_frames_data(
             }
         };
         // Added last, so that stripping it again ([`attach`]) gives back the accessor as
-        // `write_per_frame_with` wrote it without data (a removal moves the last key).
+        // `write_per_frame_without_data` wrote it (a removal moves the last key).
         let a = accessor_mut(doc, accessor);
         a.remove("byteOffset");
         a.insert("bufferView".into(), json!(view));

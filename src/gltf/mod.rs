@@ -24,7 +24,7 @@ pub mod extension;
 pub mod reorder;
 pub use accessor::{read_accessor_f32, read_accessor_u32, AccessorData};
 pub use read::{find_animations, read_animation, AnimationRef, Layout, ReadOptions};
-pub use write::{document_from_animation, per_frame_room, per_frame_room_with, write_per_frame, write_per_frame_with, Bases};
+pub use write::{document_from_animation, per_frame_room, write_per_frame, write_per_frame_without_data, Bases};
 
 use base64::Engine as _;
 use serde_json::{json, Map, Value};

@@ -234,38 +234,33 @@ fn clip_key(r: &AnimationRef) -> ClipKey {
     }
 }
 
-/// Replaces each referenced animated primitive and clip by the per-frame layout (see the
-/// module notes), then compacts the document.
-/// At least the bytes [`write_per_frame`] appends to buffer 0 for `items` (base and targets of
-/// every primitive, times and weights, padding), for [`Document::clone_with_room`].
+/// At least the bytes [`write_per_frame_without_data`] appends to buffer 0 for `items` (times
+/// and weights, padding), for [`Document::clone_with_room`]; the frames' data makes its own room.
 pub fn per_frame_room(items: &[(AnimationRef, Animation)]) -> usize {
-    per_frame_room_with(items, true)
-}
-
-/// [`per_frame_room`] for [`write_per_frame_with`]`(.., with_frames)`.
-pub fn per_frame_room_with(items: &[(AnimationRef, Animation)], with_frames: bool) -> usize {
     let frames: usize = items.iter().map(|(_, a)| a.frame_count).sum();
-    let positions = if with_frames { items.iter().map(|(_, a)| (frames + 1) * (a.vertex_count * 12 + 3)).sum::<usize>() } else { 0 };
-    positions + (frames + 1) * (frames + 1) * 4 + 64 * (frames + 1) + 4096
+    (frames + 1) * (frames + 1) * 4 + 64 * (frames + 1) + 4096
 }
 
+/// Replaces each referenced animated primitive and clip by the per-frame layout (see the
+/// module notes), then compacts the document: [`write_per_frame_without_data`], then that data
+/// at the end of buffer 0 ([`super::extension::write_frames_data`]).
 pub fn write_per_frame(doc: &mut Document, items: &[(AnimationRef, Animation)]) -> Result<(), GltfError> {
-    write_per_frame_with(doc, items, true).map(|_| ())
+    let bases = write_per_frame_without_data(doc, items)?;
+    let slots = super::extension::locate(doc, items)?;
+    super::extension::write_frames_data(doc, items, &slots, &bases, None).map(|_| ())
 }
 
-/// The base POSITION that [`write_per_frame_with`] chose for each primitive it wrote, by
-/// (mesh, primitive), when it wrote them without the frames' data: what
-/// [`super::extension::write_frames_data`] needs to write that data later.
+/// The base POSITION that [`write_per_frame_without_data`] chose for each primitive it wrote,
+/// by (mesh, primitive): what [`super::extension::write_frames_data`] writes the frames' data from.
 pub type Bases = BTreeMap<(usize, usize), Vec<f32>>;
 
-/// [`write_per_frame`]; without `with_frames` the base POSITION and the morph targets of the
-/// items' primitives get their accessors (count, type, min/max) but no data: the document then
-/// reads as the per-frame one once [`super::extension::attach`] has stripped that data (the
-/// times and weights are written in full: `extension::locate` reads them). For encoding without
-/// a fallback, where the frames' data would be written only to be dropped again, and for
-/// encoding with one, where [`super::extension::write_frames_data`] writes it at the end
-/// (returned: the bases that takes; empty `with_frames`).
-pub fn write_per_frame_with(doc: &mut Document, items: &[(AnimationRef, Animation)], with_frames: bool) -> Result<Bases, GltfError> {
+/// [`write_per_frame`] but for the frames' data: the base POSITION and the morph targets of
+/// the items' primitives get their accessors (count, type, min/max) but no data, so that the
+/// document reads as the per-frame one once [`super::extension::attach`] has stripped that data
+/// (the times and weights are written in full: `extension::locate` reads them). Encoding
+/// without a fallback never writes it; `write_per_frame`, `convert` and encoding with a
+/// fallback write it afterwards, from the returned bases.
+pub fn write_per_frame_without_data(doc: &mut Document, items: &[(AnimationRef, Animation)]) -> Result<Bases, GltfError> {
     let n_nodes = doc.list("nodes").len();
     // Check the items against the document before changing anything.
     let mut by_mesh: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
@@ -365,9 +360,7 @@ pub fn write_per_frame_with(doc: &mut Document, items: &[(AnimationRef, Animatio
             let plan = Plan { base, anims: row.iter().map(|i| i.expect("checked")).collect(), from_frame0 };
             plans.insert(p, plan);
         }
-        if !with_frames {
-            bases.extend(plans.iter().map(|(&p, plan)| ((m, p), plan.base.clone())));
-        }
+        bases.extend(plans.iter().map(|(&p, plan)| ((m, p), plan.base.clone())));
         // A single frame still gets one target (zero deltas) and a one-key clip, so that it
         // reads back as an animation of one frame rather than as an invalid empty accessor.
         let single = frames_of_clip.iter().map(|a| a.frame_count).sum::<usize>() == 1;
@@ -380,12 +373,9 @@ pub fn write_per_frame_with(doc: &mut Document, items: &[(AnimationRef, Animatio
             .filter(|&(c, k)| need_first || (c, k) != (0, 0))
             .collect();
         let t_count = targets.len();
-        // Room for what is appended below (base and targets of each planned primitive, each view
-        // padded to 4 bytes), so that the buffer is not reallocated at twice its size on the way.
-        // The clips' times and weights follow (a little room to spare for their padding).
-        let appended: usize = plans.values().map(|p| if with_frames { (1 + t_count) * (p.base.len() * 4 + 3) } else { 0 }).sum::<usize>()
-            + frames_of_clip.iter().map(|a| a.frame_count * (1 + t_count) * 4 + 64).sum::<usize>()
-            + 4096;
+        // Room for what is appended below (the clips' times and weights, a little to spare for
+        // their padding), so that the buffer is not reallocated at twice its size on the way.
+        let appended: usize = frames_of_clip.iter().map(|a| a.frame_count * (1 + t_count) * 4 + 64).sum::<usize>() + 4096;
         if let Some(b) = doc.buffers.first_mut() {
             b.reserve_exact(appended);
         }
@@ -396,13 +386,7 @@ pub fn write_per_frame_with(doc: &mut Document, items: &[(AnimationRef, Animatio
             let ppath = format!("{mpath}.primitives[{p}]");
             let target_json: Vec<Value> = match plans.get(&p) {
                 Some(plan) => {
-                    let add = |doc: &mut Document, values: &[f32]| {
-                        if with_frames {
-                            add_float_accessor(doc, values, "VEC3", 3, Some(ARRAY_BUFFER), true)
-                        } else {
-                            add_float_accessor_without_data(doc, values, "VEC3", 3)
-                        }
-                    };
+                    let add = |doc: &mut Document, values: &[f32]| add_float_accessor_without_data(doc, values, "VEC3", 3);
                     let base_acc = add(doc, &plan.base);
                     pj["attributes"]["POSITION"] = json!(base_acc);
                     targets
