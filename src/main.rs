@@ -703,7 +703,8 @@ fn run(command: Command) -> Result<()> {
             let t = Instant::now();
             let mode = if no_deblock { Some(DeblockMode::Off) } else { deblock.mode() };
             refuse_inputs(&output, &[&input])?;
-            let doc = Document::load(&input).map_err(|e| e.to_string())?;
+            // A fallback's uncompressed frames, which decoding replaces, are never read in.
+            let doc = pipeline::load_for_decoding(&input).map_err(|e| e.to_string())?;
             // The frames go straight into the file's morph targets, a window at a time.
             let streams = pipeline::decode_to_file(doc, mode, &DeblockParams::default(), &output).map_err(|e| e.to_string())?;
             let seconds = t.elapsed().as_secs_f64();

@@ -9,7 +9,7 @@ use crate::gltf::{self, extension, AnimationRef, Document, GltfError, Layout, Re
 use crate::metrics::{self, MetricsError, StedContext, StedParams};
 use crate::seq::{self, SeqError};
 use serde::{Deserialize, Serialize};
-use serde_json::json;
+use serde_json::{json, Value};
 use std::path::Path;
 use std::time::Instant;
 
@@ -180,7 +180,7 @@ impl Loaded {
             if !seen.insert((r.mesh, r.primitive)) {
                 continue;
             }
-            let targets = self.doc.json.pointer(&format!("/meshes/{}/primitives/{}/targets", r.mesh, r.primitive)).and_then(serde_json::Value::as_array);
+            let targets = self.doc.json.pointer(&format!("/meshes/{}/primitives/{}/targets", r.mesh, r.primitive)).and_then(Value::as_array);
             for t in targets.into_iter().flatten() {
                 for v in t.as_object().into_iter().flat_map(|o| o.values()) {
                     if let Some(i) = v.as_u64() {
@@ -196,7 +196,7 @@ impl Loaded {
             if all.get(&i) != Some(&n) {
                 continue;
             }
-            if let Some(a) = self.doc.list_mut("accessors").get_mut(i).and_then(serde_json::Value::as_object_mut) {
+            if let Some(a) = self.doc.list_mut("accessors").get_mut(i).and_then(Value::as_object_mut) {
                 // A sparse accessor's views are kept (they are few bytes); its base is dropped.
                 dropped |= a.remove("bufferView").is_some();
                 a.remove("byteOffset");
@@ -710,6 +710,59 @@ pub fn decode_to_file(doc: Document, mode: Option<DeblockMode>, params: &Deblock
     let (summary, len) = decode_into(&mut out, mode, params, Some(&tail.file))?;
     out.save_with_tail(path, &mut tail.file, len)?;
     Ok(summary)
+}
+
+/// `coddyac decode`'s input: [`Document::load`] but for the data of the accessors that the
+/// streams fill, which decoding replaces (a `--fallback` file's uncompressed frames, the size
+/// of the frames): the GLB's binary chunk stays in the file while those accessors lose it
+/// (`bufferView` set to `null` in its place, which decoding fills), and the rest is read in as
+/// `compact` repacks it. Decoding the result ([`decode_to_file`]) gives the file that decoding
+/// the loaded document gives; it is not meant to be saved as it is. Accessors that something
+/// else uses too keep their data.
+pub fn load_for_decoding(path: &Path) -> Result<Document, Error> {
+    let mut doc = Document::load_deferred(path)?;
+    let streams = match extension::streams(&doc) {
+        Ok(s) => s,
+        // Read whole, so that decoding names what is wrong as it did.
+        Err(_) => {
+            doc.read_deferred()?;
+            return Ok(doc);
+        }
+    };
+    let mut filled: std::collections::BTreeMap<usize, usize> = Default::default();
+    for s in &streams {
+        let (m, p) = (s.slots.mesh, s.slots.primitive);
+        let prim = doc.json.pointer(&format!("/meshes/{m}/primitives/{p}")).cloned().unwrap_or(Value::Null);
+        let mut slots: Vec<Option<u64>> = (0..s.slots.frame_count)
+            .filter_map(|k| s.slots.target_of(k))
+            .map(|t| prim.pointer(&format!("/targets/{t}/POSITION")).and_then(Value::as_u64))
+            .collect();
+        if s.slots.fills_position {
+            slots.push(prim.pointer("/attributes/POSITION").and_then(Value::as_u64));
+        }
+        for a in slots.into_iter().flatten() {
+            *filled.entry(a as usize).or_default() += 1;
+        }
+    }
+    let all = doc.accessor_ref_counts();
+    let mut dropped = false;
+    for (i, n) in filled {
+        // Used elsewhere too (another primitive, a sampler…), or filled twice: kept.
+        if all.get(&i) != Some(&n) {
+            continue;
+        }
+        if let Some(view) = doc.list_mut("accessors").get_mut(i).and_then(|a| a.get_mut("bufferView")) {
+            // In place, where decoding puts the new one (the keys keep their order).
+            dropped |= !view.is_null();
+            *view = Value::Null;
+        }
+    }
+    if dropped {
+        doc.compact()?;
+    } else {
+        doc.read_deferred()?;
+    }
+    Ok(doc)
 }
 
 /// The file beside an output being written that holds its large views until they are copied

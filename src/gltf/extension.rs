@@ -787,8 +787,11 @@ pub fn write_frames_data(
     bases: &write::Bases,
     tail: Option<&std::fs::File>,
 ) -> Result<u64, GltfError> {
+    if slots.len() != items.len() {
+        return Err(doc.err("", format!("internal: {} slots for {} items", slots.len(), items.len())));
+    }
     let mut by_primitive: BTreeMap<(usize, usize), Vec<usize>> = BTreeMap::new();
-    for (i, s) in slots.iter().enumerate().take(items.len()) {
+    for (i, s) in slots.iter().enumerate() {
         by_primitive.entry((s.mesh, s.primitive)).or_default().push(i);
     }
     let held = doc.buffers.first().map_or(0, Vec::len);

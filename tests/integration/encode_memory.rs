@@ -191,13 +191,19 @@ fn encode_command_peak_stays_below_three_times_the_frames() {
 /// `coddyac encode --fallback` and `coddyac convert` on samba: the frames' data goes to a file
 /// beside the output as it is written. They peaked at 2.77–2.88× and 2.41× the float32 frames
 /// while it was built in buffer 0 beside the frames; 2.0× and 1.4× since (2 cores, this
-/// machine). The bounds, 2.4× and 1.9×, fail if it is held in memory again.
+/// machine). The bounds, 2.4× and 1.9×, fail if it is held in memory again. And `coddyac
+/// decode` of the fallback file, bounded as for a plain one.
 #[test]
 fn fallback_and_convert_peaks_leave_the_frames_data_on_disk() {
     let Some(e) = samba_encode(&["--fallback"]) else { return };
     let ratio = e.kib * 1024.0 / e.frames_bytes;
     assert!(ratio < 2.4, "encode --fallback peak {:.1} MiB = {ratio:.2}× the float32 frames", e.kib / 1024.0);
     assert!(std::fs::metadata(&e.out).unwrap().len() as f64 > e.frames_bytes, "the fallback file holds the frames");
+    // Its decode never reads the uncompressed frames in: 1.6× while it did, 0.7× since.
+    let decoded = e.out.with_extension("decoded.glb");
+    let (_, kib) = peak_of(&["decode".as_ref(), e.out.as_os_str(), "-o".as_ref(), decoded.as_os_str()], e.out.parent().unwrap());
+    let ratio = kib * 1024.0 / e.frames_bytes;
+    assert!(ratio < 1.0, "decode of the fallback file peak {:.1} MiB = {ratio:.2}× the float32 frames", kib / 1024.0);
     let Some(input) = support::shared_file("samba/samba.glb") else { return };
     let converted = e.out.with_extension("converted.glb");
     let (_, kib) = peak_of(&["convert".as_ref(), input.as_os_str(), "-o".as_ref(), converted.as_os_str()], e.out.parent().unwrap());
@@ -264,5 +270,41 @@ fn untimed(v: Value) -> Value {
         Value::Object(o) => Value::Object(o.into_iter().filter(|(k, _)| !k.ends_with("seconds")).map(|(k, v)| (k, untimed(v))).collect()),
         Value::Array(a) => Value::Array(a.into_iter().map(untimed).collect()),
         x => x,
+    }
+}
+
+/// `pipeline::load_for_decoding`, as `coddyac decode` loads its input, leaves a fallback file's
+/// uncompressed frames in the file, and decoding what it loads gives the file that decoding the
+/// loaded document gives: fallback and plain files, GLB and `.gltf`. The project's samples
+/// always; several clips of a primitive (Fox) and a skin (CesiumMan) where present.
+#[test]
+fn loading_for_decoding_skips_the_fallback_and_decodes_the_same() {
+    let mut files: Vec<_> = ["twisting_bar.glb", "waving_cloth.glb"].iter().map(|f| support::crate_root().join("samples").join(f)).collect();
+    for rel in ["Fox/Fox.glb", "CesiumMan/CesiumMan.glb"] {
+        files.extend(support::shared_file(rel));
+    }
+    let opts = ReadOptions::default();
+    let settings = pipeline::Settings::Fixed(params());
+    let deblock = DeblockParams::default();
+    let dir = tempfile::tempdir().unwrap();
+    for path in &files {
+        let name = path.display().to_string();
+        for fallback in [false, true] {
+            for ext in ["glb", "gltf"] {
+                let compressed = dir.path().join(format!("in.{ext}"));
+                pipeline::encode_to_file(pipeline::load_replacing(path, &opts).unwrap(), &settings, &name, fallback, &compressed).unwrap();
+                let loaded = coddyac::gltf::Document::load(&compressed).unwrap();
+                let lean = pipeline::load_for_decoding(&compressed).unwrap();
+                let held = |d: &coddyac::gltf::Document| d.buffers.iter().map(Vec::len).sum::<usize>();
+                if fallback {
+                    let frames: usize = pipeline::load(path, &opts).unwrap().items.iter().map(|(_, a)| a.positions.len() * 4).sum();
+                    assert!(held(&lean) + frames / 2 < held(&loaded), "{name}, .{ext}: {} bytes held against {}", held(&lean), held(&loaded));
+                }
+                let (a, b) = (dir.path().join(format!("a.{ext}")), dir.path().join(format!("b.{ext}")));
+                pipeline::decode_to_file(loaded, None, &deblock, &a).unwrap();
+                pipeline::decode_to_file(lean, None, &deblock, &b).unwrap();
+                assert!(std::fs::read(&a).unwrap() == std::fs::read(&b).unwrap(), "{name}, fallback {fallback}, .{ext}: the decoded files differ");
+            }
+        }
     }
 }
