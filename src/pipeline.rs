@@ -131,13 +131,25 @@ fn document_for(anim: &Animation, name: &str) -> (Document, AnimationRef) {
     (doc, r)
 }
 
+/// Of the accessors in `counted` (each with the references to it the caller counted), those
+/// that nothing else in `doc` references.
+fn referenced_only_by(doc: &mut Document, counted: std::collections::BTreeMap<usize, usize>) -> Vec<usize> {
+    let all = doc.accessor_ref_counts();
+    counted.into_iter().filter(|(i, n)| all.get(i) == Some(n)).map(|(i, _)| i).collect()
+}
+
 /// The input in the standard per-frame layout: the document without the frames' data, then
 /// that data at the end of buffer 0 ([`extension::write_frames_data`]).
 pub fn to_per_frame(loaded: &Loaded) -> Result<Document, Error> {
+    Ok(per_frame_into(loaded, None)?.0)
+}
+
+/// [`to_per_frame`] with the frames' data in `tail` if given; its length beside the document.
+fn per_frame_into(loaded: &Loaded, tail: Option<&std::fs::File>) -> Result<(Document, u64), Error> {
     let (mut doc, bases) = per_frame_shell(loaded)?;
     let slots = extension::locate(&doc, &loaded.items)?;
-    extension::write_frames_data(&mut doc, &loaded.items, &slots, &bases, None)?;
-    Ok(doc)
+    let len = extension::write_frames_data(&mut doc, &loaded.items, &slots, &bases, tail)?;
+    Ok((doc, len))
 }
 
 /// `coddyac convert`: [`to_per_frame`] saved to `path` (`.glb` or `.gltf`), atomically, with
@@ -145,17 +157,7 @@ pub fn to_per_frame(loaded: &Loaded) -> Result<Document, Error> {
 /// beside the frames (as [`decode_to_file`] does). The same file as `to_per_frame`'s saved.
 pub fn convert_to_file(loaded: &Loaded, path: &Path) -> Result<(), Error> {
     loaded.doc.output_kind(path)?;
-    // Without positional writes (`extension::write_at`), in memory.
-    if !cfg!(any(unix, windows)) {
-        to_per_frame(loaded)?.save(path)?;
-        return Ok(());
-    }
-    let (mut doc, bases) = per_frame_shell(loaded)?;
-    let slots = extension::locate(&doc, &loaded.items)?;
-    let mut tail = ViewsFile::create(path)?;
-    let len = extension::write_frames_data(&mut doc, &loaded.items, &slots, &bases, Some(&tail.file))?;
-    doc.save_with_tail(path, &mut tail.file, len)?;
-    Ok(())
+    save_made(path, |tail| per_frame_into(loaded, tail).map(|(doc, len)| (doc, (), len)))
 }
 
 /// The input in the per-frame layout without the frames' data (the accessors' count, type
@@ -189,13 +191,9 @@ impl Loaded {
                 }
             }
         }
-        let all = self.doc.accessor_ref_counts();
         let mut dropped = false;
-        for (i, n) in from_targets {
-            // Used elsewhere too (another primitive, a sampler…): kept.
-            if all.get(&i) != Some(&n) {
-                continue;
-            }
+        // Used elsewhere too (another primitive, a sampler…): kept.
+        for i in referenced_only_by(&mut self.doc, from_targets) {
             if let Some(a) = self.doc.list_mut("accessors").get_mut(i).and_then(Value::as_object_mut) {
                 // A sparse accessor's views are kept (they are few bytes); its base is dropped.
                 dropped |= a.remove("bufferView").is_some();
@@ -431,18 +429,18 @@ pub fn encode_owned(loaded: Loaded, settings: &Settings, file: &str, fallback: b
 pub fn encode_to_file(loaded: Loaded, settings: &Settings, file: &str, fallback: bool, path: &Path) -> Result<Vec<ItemReport>, Error> {
     loaded.doc.output_kind(path)?;
     let loaded = if settings.reorder_vertices() { into_coding_order(loaded, file)? } else { loaded };
-    // Without positional writes (`extension::write_at`), in memory.
-    if !fallback || !cfg!(any(unix, windows)) {
-        let (doc, reports, _) = encode_in_order(&loaded, settings, file, fallback, None)?;
+    let encode = move |tail: Option<&std::fs::File>| {
+        let done = encode_in_order(&loaded, settings, file, fallback, tail);
         drop(loaded);
+        done
+    };
+    if !fallback {
+        // Nothing large to write beside the output.
+        let (doc, reports, _) = encode(None)?;
         doc.save(path)?;
         return Ok(reports);
     }
-    let mut tail = ViewsFile::create(path)?;
-    let (doc, reports, len) = encode_in_order(&loaded, settings, file, fallback, Some(&tail.file))?;
-    drop(loaded);
-    doc.save_with_tail(path, &mut tail.file, len)?;
-    Ok(reports)
+    save_made(path, encode)
 }
 
 /// [`encode_settings`] of an input already in the order asked (renumbered or not); with
@@ -699,17 +697,24 @@ pub fn decode_document(doc: &Document, mode: Option<DeblockMode>, params: &Deblo
 /// uncompressed frames twice until they are dropped.
 pub fn decode_to_file(doc: Document, mode: Option<DeblockMode>, params: &DeblockParams, path: &Path) -> Result<Vec<DecodedStream>, Error> {
     doc.output_kind(path)?;
-    // Without positional writes (`extension::write_at`), in memory.
+    let mut out = doc;
+    save_made(path, |tail| decode_into(&mut out, mode, params, tail).map(|(summary, len)| (out, summary, len)))
+}
+
+/// Saves to `path`, atomically, the document that `make` makes, whose large views `make`
+/// writes into the file it is given (beside `path`, removed afterwards) rather than into
+/// memory; where the platform has no positional writes (`extension::write_at`), `make` is
+/// given none and the document holds them. The same file either way.
+fn save_made<T>(path: &Path, make: impl FnOnce(Option<&std::fs::File>) -> Result<(Document, T, u64), Error>) -> Result<T, Error> {
     if !cfg!(any(unix, windows)) {
-        let (out, summary) = decode_document(&doc, mode, params)?;
-        out.save(path)?;
-        return Ok(summary);
+        let (doc, made, _) = make(None)?;
+        doc.save(path)?;
+        return Ok(made);
     }
     let mut tail = ViewsFile::create(path)?;
-    let mut out = doc;
-    let (summary, len) = decode_into(&mut out, mode, params, Some(&tail.file))?;
-    out.save_with_tail(path, &mut tail.file, len)?;
-    Ok(summary)
+    let (doc, made, len) = make(Some(&tail.file))?;
+    doc.save_with_tail(path, &mut tail.file, len)?;
+    Ok(made)
 }
 
 /// `coddyac decode`'s input: [`Document::load`] but for the data of the accessors that the
@@ -721,36 +726,14 @@ pub fn decode_to_file(doc: Document, mode: Option<DeblockMode>, params: &Deblock
 /// else uses too keep their data.
 pub fn load_for_decoding(path: &Path) -> Result<Document, Error> {
     let mut doc = Document::load_deferred(path)?;
-    let streams = match extension::streams(&doc) {
-        Ok(s) => s,
-        // Read whole, so that decoding names what is wrong as it did.
-        Err(_) => {
-            doc.read_deferred()?;
-            return Ok(doc);
-        }
+    // Streams or primitives that decoding refuses: read whole, so that it names what is wrong as it did.
+    let Ok(filled) = extension::streams(&doc).and_then(|s| extension::filled_accessors(&doc, &s)) else {
+        doc.read_deferred()?;
+        return Ok(doc);
     };
-    let mut filled: std::collections::BTreeMap<usize, usize> = Default::default();
-    for s in &streams {
-        let (m, p) = (s.slots.mesh, s.slots.primitive);
-        let prim = doc.json.pointer(&format!("/meshes/{m}/primitives/{p}")).cloned().unwrap_or(Value::Null);
-        let mut slots: Vec<Option<u64>> = (0..s.slots.frame_count)
-            .filter_map(|k| s.slots.target_of(k))
-            .map(|t| prim.pointer(&format!("/targets/{t}/POSITION")).and_then(Value::as_u64))
-            .collect();
-        if s.slots.fills_position {
-            slots.push(prim.pointer("/attributes/POSITION").and_then(Value::as_u64));
-        }
-        for a in slots.into_iter().flatten() {
-            *filled.entry(a as usize).or_default() += 1;
-        }
-    }
-    let all = doc.accessor_ref_counts();
     let mut dropped = false;
-    for (i, n) in filled {
-        // Used elsewhere too (another primitive, a sampler…), or filled twice: kept.
-        if all.get(&i) != Some(&n) {
-            continue;
-        }
+    // Only where nothing else (another primitive, a sampler…) uses the accessor.
+    for i in referenced_only_by(&mut doc, filled) {
         if let Some(view) = doc.list_mut("accessors").get_mut(i).and_then(|a| a.get_mut("bufferView")) {
             // In place, where decoding puts the new one (the keys keep their order).
             dropped |= !view.is_null();

@@ -114,6 +114,32 @@ pub fn locate(doc: &Document, items: &[(AnimationRef, Animation)]) -> Result<Vec
     Ok(out)
 }
 
+/// The POSITION accessor of primitive `prim` (at `path`) and those of its targets, in order.
+fn position_and_targets(doc: &Document, prim: &Value, path: &str) -> Result<(usize, Vec<usize>), GltfError> {
+    let position = index(prim, "/attributes/POSITION").ok_or_else(|| doc.err(path, "attributes.POSITION missing"))?;
+    let targets = arr(prim, "targets").iter().map(|t| index(t, "/POSITION")).collect::<Option<_>>().ok_or_else(|| doc.err(path, "a target has no POSITION"))?;
+    Ok((position, targets))
+}
+
+/// How many times the streams fill each accessor on decoding: the targets of their frames,
+/// and POSITION where a stream fills it (as [`fill_windows_to`] finds them).
+pub fn filled_accessors(doc: &Document, streams: &[StreamRef]) -> Result<BTreeMap<usize, usize>, GltfError> {
+    let mut filled = BTreeMap::new();
+    for s in streams {
+        let (m, p) = (s.slots.mesh, s.slots.primitive);
+        let path = format!("meshes[{m}].primitives[{p}]");
+        let (position, targets) = position_and_targets(doc, &doc.json["meshes"][m]["primitives"][p], &path)?;
+        for t in (0..s.slots.frame_count).filter_map(|k| s.slots.target_of(k)) {
+            let a = *targets.get(t).ok_or_else(|| doc.err(&path, format!("target {t} out of range")))?;
+            *filled.entry(a).or_default() += 1;
+        }
+        if s.slots.fills_position {
+            *filled.entry(position).or_default() += 1;
+        }
+    }
+    Ok(filled)
+}
+
 fn accessor_mut(doc: &mut Document, i: usize) -> &mut Map<String, Value> {
     doc.list_mut("accessors")[i].as_object_mut().expect("accessor is an object")
 }
@@ -264,9 +290,7 @@ pub fn attach_bounded(doc: &mut Document, attachments: &[BoundedAttachment], fal
     for ((m, p), list) in by_primitive {
         let prim = doc.json["meshes"][m]["primitives"][p].clone();
         let path = format!("meshes[{m}].primitives[{p}]");
-        let position = index(&prim, "/attributes/POSITION").ok_or_else(|| doc.err(&path, "attributes.POSITION missing"))?;
-        let targets: Vec<usize> =
-            arr(&prim, "targets").iter().map(|t| index(t, "/POSITION")).collect::<Option<_>>().ok_or_else(|| doc.err(&path, "a target has no POSITION"))?;
+        let (position, targets) = position_and_targets(doc, &prim, &path)?;
         // One stream fills POSITION with its decoded frame 0: the base-frame one, else the first.
         let filler = filling(&list.iter().map(|a| &a.slots).collect::<Vec<_>>());
         let base_bounds = bounds(&list[filler].frame0);
@@ -830,10 +854,8 @@ pub fn write_frames_data(
     for ((m, p), list) in by_primitive {
         let path = format!("meshes[{m}].primitives[{p}]");
         let base = bases.get(&(m, p)).ok_or_else(|| doc.err(&path, "internal: no base POSITION for the frames' data"))?;
-        let prim = doc.json.pointer(&format!("/meshes/{m}/primitives/{p}")).cloned().ok_or_else(|| doc.err(&path, "no such primitive"))?;
-        let position = index(&prim, "/attributes/POSITION").ok_or_else(|| doc.err(&path, "attributes.POSITION missing"))?;
-        let targets: Vec<usize> =
-            arr(&prim, "targets").iter().map(|t| index(t, "/POSITION")).collect::<Option<_>>().ok_or_else(|| doc.err(&path, "a target has no POSITION"))?;
+        let prim = doc.json.pointer(&format!("/meshes/{m}/primitives/{p}")).ok_or_else(|| doc.err(&path, "no such primitive"))?;
+        let (position, targets) = position_and_targets(doc, prim, &path)?;
         put(doc, position, base, &format!("{path}.attributes.POSITION"))?;
         for i in list {
             let (s, a) = (&slots[i], &items[i].1);
@@ -877,9 +899,7 @@ pub fn fill_windows_to(doc: &mut Document, decoded: &[(&StreamRef, &dyn FrameWin
     for ((m, p), list) in by_primitive {
         let path = format!("meshes[{m}].primitives[{p}]");
         let prim = doc.json["meshes"][m]["primitives"][p].clone();
-        let position = index(&prim, "/attributes/POSITION").ok_or_else(|| doc.err(&path, "attributes.POSITION missing"))?;
-        let targets: Vec<usize> =
-            arr(&prim, "targets").iter().map(|t| index(t, "/POSITION")).collect::<Option<_>>().ok_or_else(|| doc.err(&path, "a target has no POSITION"))?;
+        let (position, targets) = position_and_targets(doc, &prim, &path)?;
         let count = doc.list("accessors").get(position).and_then(|a| a.get("count")).and_then(Value::as_u64).unwrap_or(0) as usize;
         for (_, s, a) in &list {
             if a.vertex_count() != count || a.frame_count() != s.slots.frame_count {

@@ -111,7 +111,6 @@ pub(crate) struct OnDisk {
 impl OnDisk {
     /// Bytes `range` of the chunk, or what went wrong, naming the file and its bytes.
     fn read(&self, range: std::ops::Range<usize>) -> Result<Vec<u8>, String> {
-        use std::io::{Read, Seek, SeekFrom};
         let at = self.start + range.start as u64;
         let read = || -> std::io::Result<Vec<u8>> {
             let mut f = std::fs::File::open(&self.file)?;
@@ -119,13 +118,19 @@ impl OnDisk {
             if (m.len(), m.modified().ok()) != self.stamp {
                 return Err(std::io::Error::other("the file changed since it was loaded"));
             }
-            f.seek(SeekFrom::Start(at))?;
-            let mut out = vec![0u8; range.len()];
-            f.read_exact(&mut out)?;
-            Ok(out)
+            read_exact_at(&mut f, at, range.len())
         };
         read().map_err(|e| format!("cannot read bytes {at}..{} of {}: {e}", at + range.len() as u64, self.file.display()))
     }
+}
+
+/// `len` bytes of `f` from byte `at`.
+fn read_exact_at(f: &mut std::fs::File, at: u64, len: usize) -> std::io::Result<Vec<u8>> {
+    use std::io::{Read, Seek, SeekFrom};
+    f.seek(SeekFrom::Start(at))?;
+    let mut out = vec![0u8; len];
+    f.read_exact(&mut out)?;
+    Ok(out)
 }
 
 /// The binary chunk as [`Document::with_buffers`] takes it: in memory, or left in the file.
@@ -293,13 +298,10 @@ impl Document {
         let (base, name) = file_names(path);
         let mut file = std::fs::File::open(path).map_err(|e| cannot_read(path, e))?;
         let read = |r: std::ops::Range<usize>| -> Result<Option<Cow<'static, [u8]>>, GltfError> {
-            use std::io::{Read, Seek, SeekFrom};
             if r.end > len {
                 return Ok(None);
             }
-            let mut out = vec![0u8; r.len()];
-            file.seek(SeekFrom::Start(r.start as u64)).and_then(|_| file.read_exact(&mut out)).map_err(|e| cannot_read(path, e))?;
-            Ok(Some(Cow::Owned(out)))
+            read_exact_at(&mut file, r.start as u64, r.len()).map(|b| Some(Cow::Owned(b))).map_err(|e| cannot_read(path, e))
         };
         let (json, bin, glb) = parse_container_with(len, read, &name)?;
         let bin = bin.map(|r| Bin::OnDisk(OnDisk { file: path.to_path_buf(), start: r.start as u64, len: r.len(), stamp }));
