@@ -43,6 +43,7 @@ pub struct EncodeReport {
 }
 
 /// A stream with its report.
+#[derive(Clone)]
 pub struct Encoded {
     pub bytes: Vec<u8>,
     pub report: EncodeReport,
@@ -317,6 +318,41 @@ fn vector_cost(rho: f64, dim: usize, n: usize) -> f64 {
 }
 
 impl Analysis<'_, '_> {
+    /// The equal-slope sizes' slope for one segment's decompositions (0 for equation 3's).
+    fn slope(&self, decompositions: &[Decomposition], params: &Params, dim: usize) -> f64 {
+        match params.basis_size {
+            BasisSize::Lagrangian(rho) => {
+                let clusters = decompositions.iter().zip(&self.members).map(|(d, m)| (d, m.len(), vector_cost(rho, dim, m.len())));
+                pca::equal_slope(clusters, self.prepared.edge_length, params.pca_error)
+            }
+            BasisSize::Equation3 => 0.0,
+        }
+    }
+
+    /// The basis sizes (per segment, per cluster) that [`Analysis::finish`] takes with
+    /// `params`, where they are known without a pass over the trajectories: the equal-slope
+    /// sizes always, equation 3's where the decompositions' measured errors tell them. Two
+    /// parameter sets that differ only in the PCA error and take the same sizes code the same
+    /// stream (rate control's trials reuse each other's figures so).
+    pub(crate) fn known_basis_sizes(&self, params: &Params) -> Option<Vec<Vec<usize>>> {
+        let (f, edge_length) = (self.prepared.anim.frame_count, self.prepared.edge_length);
+        segments(f, params.segment_frames)
+            .zip(&self.decompositions)
+            .map(|(range, decompositions)| {
+                let dim = 3 * range.len();
+                let slope = self.slope(decompositions, params, dim);
+                decompositions
+                    .iter()
+                    .zip(&self.members)
+                    .map(|(d, m)| match params.basis_size {
+                        BasisSize::Lagrangian(rho) => Some(d.count_at_slope(slope, vector_cost(rho, dim, m.len()))),
+                        BasisSize::Equation3 => d.known_count(edge_length, params.pca_error),
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
     /// Drops the spare directions (rate control, while another analysis is tried).
     pub(crate) fn release_spare(&self) {
         self.decompositions.iter().flatten().for_each(|d| d.release(false));
@@ -381,13 +417,7 @@ impl Analysis<'_, '_> {
         let mut basis_sizes = Vec::new();
         for (range, decompositions) in segments(f, params.segment_frames).zip(&self.decompositions) {
             let dim = 3 * range.len();
-            let slope = match params.basis_size {
-                BasisSize::Lagrangian(rho) => {
-                    let clusters = decompositions.iter().zip(&self.members).map(|(d, m)| (d, m.len(), vector_cost(rho, dim, m.len())));
-                    pca::equal_slope(clusters, p.edge_length, params.pca_error)
-                }
-                BasisSize::Equation3 => 0.0,
-            };
+            let slope = self.slope(decompositions, params, dim);
             let quantised: Option<Vec<QuantisedBasis>> = self
                 .members
                 .par_iter()

@@ -251,6 +251,16 @@ impl Decomposition {
         self.truncate_by(rows, edge_length, Stop::Count(count))
     }
 
+    /// The size [`Decomposition::truncate`] takes at `threshold`, where the errors already
+    /// measured tell it (`None` where it would have to measure more): no pass over the rows.
+    pub fn known_count(&self, edge_length: f64, threshold: f64) -> Option<usize> {
+        let curve = lock(&self.curve);
+        if curve.edge_length != edge_length || curve.errors.is_empty() {
+            return None;
+        }
+        curve.errors.iter().position(|&e| e <= threshold).or_else(|| curve.complete.then(|| curve.errors.len() - 1))
+    }
+
     /// The eigenvalues λ_j = Σ_i y_ij² (n · rms_j²) of the directions before the rank: what
     /// vector j takes off the cluster's squared error, known without a pass over the rows.
     pub fn gains(&self) -> &[f64] {

@@ -15,7 +15,9 @@
 //! polish of the best trial's error toward the boundary. A solve stops early at a trial
 //! that, carried to the target's boundary, cannot beat the best. Clustering and PCA depend
 //! on K only ([`Analysis`]): a move of the bits and every step of the error redo only
-//! truncation, quantisation, coding and measurement.
+//! truncation, quantisation, coding and measurement, and a step whose error takes the basis
+//! sizes of an earlier trial at the same bits takes that trial's figures instead (the same
+//! stream).
 //!
 //! Every trial is measured as the decoder will show it: decoded, deblocked the decoder's
 //! default way ([`super::signal::default_mode`]), against the original.
@@ -318,6 +320,11 @@ pub fn evaluate(analysis: &Analysis, anim: &Animation, context: &StedContext, pa
     Ok((encoded, Measured { bpfv, sted: m.sted.sted, kg: m.kg }))
 }
 
+/// Whether two parameter sets differ at most in the PCA error.
+fn same_but_error(a: &Params, b: &Params) -> bool {
+    Params { pca_error: 0.0, ..a.clone() } == Params { pca_error: 0.0, ..b.clone() }
+}
+
 /// Finds the settings that meet `options.target` best.
 pub fn search(anim: &Animation, options: &RateOptions) -> Result<RateOutcome, RateError> {
     let t = options.target.value();
@@ -347,6 +354,7 @@ pub fn search(anim: &Animation, options: &RateOptions) -> Result<RateOutcome, Ra
         keep: None,
         trials: Vec::new(),
         encoded: Vec::new(),
+        sizes: Vec::new(),
         solved: Vec::new(),
         slope: None,
         incumbent: None,
@@ -385,6 +393,8 @@ struct Search<'s, 'a> {
     trials: Vec<Trial>,
     /// Per trial, its stream while it can still be chosen (feasible trials only).
     encoded: Vec<Option<Encoded>>,
+    /// Per trial, the basis sizes its stream took (per segment, per cluster).
+    sizes: Vec<Vec<Vec<usize>>>,
     /// Shapes already solved for (a move back to one is not tried again).
     solved: Vec<Shape>,
     /// The last slope of ln(measure) against ln(error) measured.
@@ -741,12 +751,33 @@ impl<'s, 'a> Search<'s, 'a> {
             return Ok(i);
         }
         let a = self.analysis(shape, params.pca_error);
-        let (encoded, m) = evaluate(&self.analyses[a], self.anim, self.context, &params)?;
+        // A PCA error that takes the basis sizes an earlier trial's took (its other settings
+        // the same) codes that trial's stream: its figures are taken, not encoded and measured
+        // again (pcow: 8 of 67 trials), where its stream is still held if it can be chosen.
+        let known = self.analyses[a].known_basis_sizes(&params);
+        let same = known.as_ref().and_then(|k| {
+            (0..self.trials.len()).find(|&j| {
+                self.sizes[j] == *k && same_but_error(&self.trials[j].params, &params) && (!self.trials[j].feasible || self.encoded[j].is_some())
+            })
+        });
+        let (bytes, m, encoded, sizes) = match same {
+            Some(j) => {
+                let t = &self.trials[j];
+                (t.bytes, Measured { bpfv: t.bpfv, sted: t.sted, kg: t.kg }, self.encoded[j].clone(), self.sizes[j].clone())
+            }
+            None => {
+                let (encoded, m) = evaluate(&self.analyses[a], self.anim, self.context, &params)?;
+                let sizes = encoded.report.basis_sizes.clone();
+                debug_assert!(known.as_ref().map_or(true, |k| *k == sizes), "known basis sizes {known:?} against those taken {sizes:?}");
+                (encoded.bytes.len(), m, Some(encoded), sizes)
+            }
+        };
         let (bpfv, sted, kg) = (m.bpfv, m.sted, m.kg);
         let feasible = self.feasible(bpfv, sted, kg);
-        self.trials.push(Trial { params, stage: stage.to_string(), bytes: encoded.bytes.len(), bpfv, sted, kg, feasible });
+        self.trials.push(Trial { params, stage: stage.to_string(), bytes, bpfv, sted, kg, feasible });
         // An infeasible trial is never chosen: its stream is not kept.
-        self.encoded.push(feasible.then_some(encoded));
+        self.encoded.push(encoded.filter(|_| feasible));
+        self.sizes.push(sizes);
         if let Some(p) = &self.options.progress {
             let best_bytes = self.trials.iter().filter(|t| t.feasible).map(|t| t.bytes).min();
             (p.0)(&TrialProgress { trials: self.trials.len(), spent: self.spent(), budget: self.budget, best_bytes, stage });
@@ -1026,6 +1057,46 @@ impl<'s, 'a> Search<'s, 'a> {
                     detail: format!("the lowest {what} reached{bound} is {nearest:.6} (finest setting tried: {} feature bits, PCA error {ERROR_MIN})", BITS_MAX / 4),
                 }
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The sizes a trial knows before it is encoded are the sizes the encode takes, and two
+    /// PCA errors that take the same sizes code the same bytes: what lets the search take an
+    /// earlier trial's figures.
+    #[test]
+    fn known_basis_sizes_are_those_taken_and_fix_the_stream() {
+        let anim = crate::samples::generate("waving_cloth").expect("a generated sample");
+        let prepared = prepare(&anim).unwrap();
+        for basis_size in [BasisSize::Equation3, BasisSize::Lagrangian(SIZES_RHO)] {
+            let base = Params { clusters: 6, basis_size, ..Params::default() };
+            let analysis = prepared.analyse(&base);
+            let mut streams: Vec<(Vec<Vec<usize>>, Vec<u8>)> = Vec::new();
+            let mut known_count = 0;
+            // Repeats, and errors near each other (the same sizes at another error).
+            for e in [0.02, 0.004, 0.02, 0.0041, 0.001, 0.0199, 0.004, 0.03] {
+                let params = Params { pca_error: e, ..base.clone() };
+                let known = analysis.known_basis_sizes(&params);
+                let encoded = analysis.finish(&params).unwrap();
+                let sizes = encoded.report.basis_sizes.clone();
+                if let Some(k) = known {
+                    assert_eq!(k, sizes, "{basis_size:?} at {e}");
+                    known_count += 1;
+                }
+                if let Some((_, bytes)) = streams.iter().find(|(s, _)| *s == sizes) {
+                    assert!(*bytes == encoded.bytes, "{basis_size:?} at {e}: the sizes {sizes:?} coded another stream");
+                }
+                streams.push((sizes, encoded.bytes));
+            }
+            // Equal-slope sizes are always known; equation 3's once an error was measured.
+            let expected = if basis_size == BasisSize::Equation3 { 3 } else { 8 };
+            assert!(known_count >= expected, "{basis_size:?}: {known_count} of 8 known");
+            let distinct = streams.iter().map(|(s, _)| s).collect::<std::collections::BTreeSet<_>>().len();
+            assert!(distinct >= 3 && distinct < streams.len(), "{basis_size:?}: {distinct} distinct sizes of {}", streams.len());
         }
     }
 }
