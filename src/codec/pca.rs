@@ -75,6 +75,23 @@ struct ErrorCurve {
     room: usize,
 }
 
+impl ErrorCurve {
+    /// Whether the errors were measured for this edge length (an empty curve measured none).
+    fn measures(&self, edge_length: f64) -> bool {
+        self.edge_length == edge_length && !self.errors.is_empty()
+    }
+
+    /// Where a truncation stops, if the errors measured so far tell it: the first size that
+    /// meets the error or the count, or the last one once no vector is left.
+    fn answer(&self, stop: Stop) -> Option<usize> {
+        let known = match stop {
+            Stop::Error(threshold) => self.errors.iter().position(|&e| e <= threshold),
+            Stop::Count(c) => (c < self.errors.len()).then_some(c),
+        };
+        known.or_else(|| self.complete.then(|| self.errors.len() - 1))
+    }
+}
+
 /// The decomposition of `rows` (n × D row-major) into at most `max_basis` directions.
 pub fn decompose(rows: &[f32], dim: usize, max_basis: usize) -> Decomposition {
     decompose_with(rows, dim, max_basis, None)
@@ -255,10 +272,7 @@ impl Decomposition {
     /// measured tell it (`None` where it would have to measure more): no pass over the rows.
     pub fn known_count(&self, edge_length: f64, threshold: f64) -> Option<usize> {
         let curve = lock(&self.curve);
-        if curve.edge_length != edge_length || curve.errors.is_empty() {
-            return None;
-        }
-        curve.errors.iter().position(|&e| e <= threshold).or_else(|| curve.complete.then(|| curve.errors.len() - 1))
+        curve.measures(edge_length).then(|| curve.answer(Stop::Error(threshold))).flatten()
     }
 
     /// The eigenvalues λ_j = Σ_i y_ij² (n · rms_j²) of the directions before the rank: what
@@ -287,18 +301,13 @@ impl Decomposition {
 
     fn truncate_by(&self, rows: &[f32], edge_length: f64, stop: Stop) -> ClusterPca {
         let mut curve = lock(&self.curve);
-        if curve.edge_length != edge_length || curve.errors.is_empty() {
+        if !curve.measures(edge_length) {
             *curve = ErrorCurve { edge_length, errors: vec![centred_error(rows, self.dim, &self.mean, edge_length)], ..Default::default() };
             curve.complete = self.values.is_empty();
         }
         let mut held = lock(&self.held);
-        let known = match stop {
-            Stop::Error(threshold) => curve.errors.iter().position(|&e| e <= threshold),
-            Stop::Count(c) => (c < curve.errors.len()).then_some(c),
-        };
-        let chosen = match known {
+        let chosen = match curve.answer(stop) {
             Some(n) => n,
-            None if curve.complete => curve.errors.len() - 1,
             None => self.extend(&mut curve, &mut held, rows, stop),
         };
         self.hold_at_least(&mut held, rows, chosen);
