@@ -169,6 +169,9 @@ pub struct Analysis<'p, 'a> {
     /// Per segment, per cluster.
     decompositions: Vec<Vec<Decomposition>>,
     /// Whether the decompositions keep spare directions beyond those the PCA errors asked so far take (see [`Prepared::analyse_for`]).
+    /// Without, the analysis is [`encode`]'s, finished once: a finish drops every direction
+    /// as soon as its cluster is truncated (held, they were 1 MB of pcow's peak, when the
+    /// encoder decodes its stream to score deblocking).
     spare: bool,
 }
 
@@ -190,7 +193,8 @@ impl<'a> Prepared<'a> {
 
     /// [`Prepared::analyse`]. Each decomposition keeps the directions that `params.pca_error`
     /// takes; with `spare` (rate control, which moves the error around it) it reserves those
-    /// a quarter of that error takes, and releases keep spare (see [`Decomposition::release`]).
+    /// a quarter of that error takes, and releases keep spare (see [`Decomposition::release`]);
+    /// without, a finish keeps none (another finish computes them again, with the same bits).
     pub(crate) fn analyse_for(&self, params: &Params, spare: bool) -> Analysis<'_, 'a> {
         let (anim, source, f) = (self.anim, &self.source, self.anim.frame_count);
         let coded = self.conn.coded_vertex_count();
@@ -427,7 +431,7 @@ impl Analysis<'_, '_> {
                     let mean_step = step / (dim as f64).sqrt();
                     let rows = p.cluster_rows(m, range.clone());
                     let pca = truncate(dec, &rows, p.edge_length, params, dim, m.len(), slope);
-                    dec.release(self.spare);
+                    if self.spare { dec.release(true) } else { dec.keep(0) }
                     basis::quantise(&pca, params, mean_step, step, m.len())
                 })
                 .collect();

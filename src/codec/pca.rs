@@ -530,10 +530,9 @@ fn principal_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize) -> (Ve
         let vecs = DMatrix::from_fn(dim, vals.len(), |d, j| eig.eigenvectors[(d, order[j])]);
         (vals, vecs)
     } else {
-        // Sᵀ (D × n, column r the centred row r) only for SSᵀ: held through the eigen-
-        // decomposition it was twice the rows in f64 beside it, two clusters' at pcow's
-        // one-shot peak. Sᵀu is summed from the rows.
-        let g = gram(&DMatrix::from_fn(dim, n, |d, r| rows[r * dim + d] as f64 - mean[d]));
+        // SSᵀ from the rows, a few coordinates at a time (Sᵀ in f64, D × n, was the largest
+        // matrix of pcow's one-shot peak); Sᵀu is summed from the rows.
+        let g = gram_between_rows(rows, dim, mean);
         let eig = SymmetricEigen::new(g);
         let order = descending(&eig.eigenvalues);
         let mut vals = Vec::new();
@@ -564,11 +563,9 @@ fn principal_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize) -> (Ve
 /// H = Rᵀ(SSᵀ)R give those of Sᵀ M S as Sᵀ R y, with the same eigenvalues.
 fn small_metric_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize, edges: &EdgeMetric) -> DMatrix<f64> {
     let n = rows.len() / dim;
-    let st = DMatrix::from_fn(dim, n, |d, r| rows[r * dim + d] as f64 - mean[d]);
     // Each n × n matrix is dropped as soon as the next is made: a cluster of nearly D rows
     // holds several of the frames' size in flight otherwise.
-    let g = gram(&st);
-    drop(st);
+    let g = gram_between_rows(rows, dim, mean);
     // M, then its Cholesky factor in place (lower triangle, column-major), by plain loops;
     // what is above the diagonal (M's entries) is never read again.
     let mut r = vec![0f64; n * n];
@@ -656,7 +653,9 @@ fn canonical_signs(mut vectors: DMatrix<f64>) -> DMatrix<f64> {
 /// MᵀM of a column-major M, symmetric, by plain loops in a fixed order: BLAS-style kernels
 /// pick fused multiply-adds at run time, and the encoder's output must not depend on the
 /// machine. Each entry is one dot product of two columns summed in index order (the order of
-/// the first release's loops, so the same bits).
+/// the first release's loops, so the same bits). The blocked forms, [`gram_of_rows`] and
+/// [`gram_between_rows`], are tested against it.
+#[cfg(test)]
 fn gram(m: &DMatrix<f64>) -> DMatrix<f64> {
     let mut upper = upper_zeros(m.ncols());
     add_gram(&mut upper, m.as_slice(), m.nrows());
@@ -677,7 +676,7 @@ fn centred_product(rows: &[f32], mean: &[f64], x: &[f64]) -> DVector<f64> {
 
 /// SᵀS for S the rows (n × D, row-major) centred on `mean`: the rows are taken
 /// [`GRAM_BLOCK`] at a time into f64 columns and each block's products added onto the
-/// entries, which so sum over the rows in order, as [`gram`] of S does (the same bits).
+/// entries, which so sum over the rows in order, as `gram` of S does (the same bits).
 fn gram_of_rows(rows: &[f32], dim: usize, mean: &[f64]) -> DMatrix<f64> {
     let mut upper = upper_zeros(dim);
     let mut block = Vec::new();
@@ -697,6 +696,32 @@ fn gram_of_rows(rows: &[f32], dim: usize, mean: &[f64]) -> DMatrix<f64> {
 
 /// Rows per block of [`gram_of_rows`]: its f64 block (256 × D) stays in cache.
 const GRAM_BLOCK: usize = 256;
+
+/// SSᵀ (n × n) for S the rows (n × D, row-major) centred on `mean`: Sᵀ is taken
+/// [`GRAM_COORDINATES`] coordinates at a time into f64 columns and each block's products added
+/// onto the entries, which so sum over the coordinates in order, as `gram` of Sᵀ does (the
+/// same bits) without Sᵀ whole beside the rows.
+fn gram_between_rows(rows: &[f32], dim: usize, mean: &[f64]) -> DMatrix<f64> {
+    let n = rows.len() / dim.max(1);
+    let mut upper = upper_zeros(n);
+    let mut block = Vec::new();
+    for start in (0..dim).step_by(GRAM_COORDINATES) {
+        let coordinates = start..(start + GRAM_COORDINATES).min(dim);
+        let r = coordinates.len();
+        block.clear();
+        block.resize(r * n, 0f64);
+        for (column, row) in block.chunks_exact_mut(r).zip(rows.chunks_exact(dim)) {
+            for ((x, &value), &m) in column.iter_mut().zip(&row[coordinates.clone()]).zip(&mean[coordinates.clone()]) {
+                *x = value as f64 - m;
+            }
+        }
+        add_gram(&mut upper, &block, r);
+    }
+    mirror(upper)
+}
+
+/// Coordinates per block of [`gram_between_rows`]: its f64 block (64 × n) stays in cache.
+const GRAM_COORDINATES: usize = 64;
 
 fn upper_zeros(size: usize) -> Vec<Vec<f64>> {
     (0..size).map(|j| vec![0f64; j + 1]).collect()
@@ -997,6 +1022,16 @@ mod tests {
         let mean = mean_trajectory(&rows, dim);
         let s = centred(&rows, dim, &mean);
         assert_eq!(gram_of_rows(&rows, dim, &mean), gram(&s));
+    }
+
+    #[test]
+    fn the_gram_between_the_rows_in_blocks_is_the_gram_of_s_transposed() {
+        // More coordinates than a block, so that sums carry across blocks.
+        let (n, dim) = (41, GRAM_COORDINATES * 2 + 13);
+        let rows = noisy_rows(n, dim);
+        let mean = mean_trajectory(&rows, dim);
+        let s = centred(&rows, dim, &mean);
+        assert_eq!(gram_between_rows(&rows, dim, &mean), gram(&s.transpose()));
     }
 
     #[test]
