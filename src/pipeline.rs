@@ -522,7 +522,21 @@ fn encode_in_order(loaded: &Loaded, settings: &Settings, file: &str, fallback: b
         let mut target_bounds = None;
         let modes: Vec<DeblockMode> = reported.into_iter().filter(|&m| m != DeblockMode::Signalled || d.signalling.is_some()).collect();
         // One variant at a time, each made and measured frame by frame from the decoded stream.
-        for &mode in &modes {
+        // Modes that change no frame give the plain frames: against this item's own frame 0,
+        // one of them is measured (the default mode first where it is one, for the bounds) and
+        // the others take its figures (two of the four passes on a stream with no frame flagged).
+        let plain = |m: DeblockMode| f == i && codec::signal::changes_no_frame(d, m);
+        let mut order = modes.clone();
+        if plain(default_mode) {
+            order.sort_by_key(|&m| m != default_mode);
+        }
+        let mut shared: Option<(Option<Quality>, Vec<f32>)> = None;
+        for &mode in &order {
+            if let (true, Some((quality, frame0))) = (plain(mode), &shared) {
+                qualities.extend(quality.clone().map(|q| (mode, q)));
+                first_frames.push((mode, frame0.clone()));
+                continue;
+            }
             let own = |x: Option<&Vec<f32>>| if f == i { FrameSource::Own } else { x.map_or(FrameSource::Absent, |p| FrameSource::Given(p.clone())) };
             let position = if mode == default_mode { own(if f < i { position_of(&coded[f]) } else { None }) } else { FrameSource::Absent };
             let theirs = if f < i { first_of(&coded[f], mode) } else { None };
@@ -530,6 +544,9 @@ fn encode_in_order(loaded: &Loaded, settings: &Settings, file: &str, fallback: b
             let v = measure_variant(a, &ctx, d, &parts, mode, &slots[i], position, base, file)?;
             if mode == default_mode && v.bounds.is_some() {
                 target_bounds = v.bounds;
+            }
+            if plain(mode) {
+                shared = Some((v.quality.clone(), v.frame0.clone()));
             }
             qualities.extend(v.quality.map(|q| (mode, q)));
             first_frames.push((mode, v.frame0));

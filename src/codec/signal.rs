@@ -78,6 +78,18 @@ pub fn default_mode(d: &Decoded) -> DeblockMode {
     if d.signalling.is_some() { DeblockMode::Signalled } else { DeblockMode::Paper }
 }
 
+/// Whether deblocking `d` in `mode` leaves every frame as decoded: `Off`, and `Signalled` or
+/// `Smoothed` (which smooths the flagged frames' corrections only) where the stream flags no
+/// frame, or has no flags for `Signalled`. A mode that changes no frame gives the plain frames.
+pub fn changes_no_frame(d: &Decoded, mode: DeblockMode) -> bool {
+    match (mode, &d.signalling) {
+        (DeblockMode::Off, _) | (DeblockMode::Signalled, None) => true,
+        (DeblockMode::Paper, _) | (DeblockMode::Smoothed, None) => false,
+        // A wrong flag count is left to the deblocker, which refuses it.
+        (DeblockMode::Signalled | DeblockMode::Smoothed, Some(s)) => s.flags.len() == d.animation.frame_count && !s.flags.contains(&true),
+    }
+}
+
 /// Deblocks decoded frames in place as `mode` says. `Signalled` without flags in the
 /// stream leaves the frames as they are.
 pub fn deblock_decoded(d: &mut Decoded, mode: DeblockMode, paper: &DeblockParams) -> Result<(), DeblockError> {
@@ -144,6 +156,10 @@ impl FrameDeblocker {
     pub fn new(d: &Decoded, frames: &impl DecodedFrames, mode: DeblockMode, paper: &DeblockParams) -> Result<FrameDeblocker, DeblockError> {
         let frame_len = 3 * d.animation.vertex_count;
         let identity = FrameDeblocker { kind: DeblockerKind::Identity, frame_len, representative: Vec::new(), welded_of: Vec::new(), unwelded: true };
+        // Nothing flagged (the usual case at higher rates): nothing to do, not even the topology.
+        if changes_no_frame(d, mode) {
+            return Ok(identity);
+        }
         let (params, flags) = match (mode, &d.signalling) {
             (DeblockMode::Off, _) | (DeblockMode::Signalled, None) => return Ok(identity),
             (DeblockMode::Paper, _) | (DeblockMode::Smoothed, None) => (*paper, None),
@@ -153,10 +169,6 @@ impl FrameDeblocker {
         if let Some(f) = &flags {
             if f.len() != fc {
                 return Err(DeblockError::FlagCount { found: f.len(), expected: fc });
-            }
-            // Nothing flagged (the usual case at higher rates): nothing to do, not even the topology.
-            if mode != DeblockMode::Smoothed && !f.iter().any(|&x| x) {
-                return Ok(identity);
             }
         }
         let w = welded(d);
@@ -388,6 +400,33 @@ mod tests {
             moved += (frame != d.animation.frame(f)) as usize;
         }
         assert!(moved > 0, "the smoothing moved nothing: the test shows nothing");
+    }
+
+    #[test]
+    fn with_no_frame_flagged_the_signalled_and_smoothed_modes_change_nothing() {
+        let mut d = decoded_cloth();
+        let fc = d.animation.frame_count;
+        let params = d.signalling.as_ref().map_or(DeblockParams::default(), |s| s.params);
+        d.signalling = Some(Signalling { params, flags: vec![false; fc] });
+        for mode in [DeblockMode::Off, DeblockMode::Signalled, DeblockMode::Smoothed] {
+            assert!(changes_no_frame(&d, mode), "{mode:?}");
+            assert!(FrameDeblocker::new(&d, &d.animation, mode, &params).unwrap().is_identity(), "{mode:?}");
+        }
+        assert!(!changes_no_frame(&d, DeblockMode::Paper));
+        // What the whole smoothing makes without a flag: the decoded frames, unchanged.
+        let w = welded(&d);
+        let topo = DeblockTopology::new(w.representative.len(), &d.welded_triangles, &w.labels).unwrap();
+        let mut whole = d.animation.positions.clone();
+        deblock::deblock_frames_smoothed(&topo, &mut whole, d.animation.vertex_count, &params, SMOOTHING_WINDOW, Some(&vec![false; fc])).unwrap();
+        assert!(whole == d.animation.positions);
+        // One flag, or a wrong count (which the deblocker refuses), and they may change frames.
+        let mut flags = vec![false; fc];
+        flags[fc / 2] = true;
+        d.signalling = Some(Signalling { params, flags });
+        assert!(!changes_no_frame(&d, DeblockMode::Signalled) && !changes_no_frame(&d, DeblockMode::Smoothed));
+        d.signalling = Some(Signalling { params, flags: vec![false; fc + 1] });
+        assert!(!changes_no_frame(&d, DeblockMode::Smoothed));
+        assert!(FrameDeblocker::new(&d, &d.animation, DeblockMode::Smoothed, &params).is_err());
     }
 
     #[test]
