@@ -311,8 +311,22 @@ impl<'a> Prepared<'a> {
 fn truncate(dec: &Decomposition, rows: &[f32], edge_length: f64, params: &Params, dim: usize, n: usize, slope: f64) -> pca::ClusterPca {
     match params.basis_size {
         BasisSize::Equation3 => dec.truncate(rows, edge_length, params.pca_error),
-        BasisSize::Lagrangian(rho) => dec.truncate_to(rows, edge_length, dec.count_at_slope(slope, vector_cost(rho, dim, n))),
+        BasisSize::Lagrangian(rho) => dec.truncate_to(rows, edge_length, equal_slope_count(dec, rho, dim, n, slope)),
     }
+}
+
+/// The size [`truncate`] takes, where it is known without a pass over the rows (see
+/// [`Analysis::known_basis_sizes`]): the two must agree for rate control's reuse of trials.
+fn known_size(dec: &Decomposition, edge_length: f64, params: &Params, dim: usize, n: usize, slope: f64) -> Option<usize> {
+    match params.basis_size {
+        BasisSize::Equation3 => dec.known_count(edge_length, params.pca_error),
+        BasisSize::Lagrangian(rho) => Some(equal_slope_count(dec, rho, dim, n, slope)),
+    }
+}
+
+/// The equal-slope size of a cluster of `n` trajectories.
+fn equal_slope_count(dec: &Decomposition, rho: f64, dim: usize, n: usize, slope: f64) -> usize {
+    dec.count_at_slope(slope, vector_cost(rho, dim, n))
 }
 
 /// What one basis vector of a cluster of `n` trajectories costs, in coefficients: `dim`
@@ -345,14 +359,7 @@ impl Analysis<'_, '_> {
             .map(|(range, decompositions)| {
                 let dim = 3 * range.len();
                 let slope = self.slope(decompositions, params, dim);
-                decompositions
-                    .iter()
-                    .zip(&self.members)
-                    .map(|(d, m)| match params.basis_size {
-                        BasisSize::Lagrangian(rho) => Some(d.count_at_slope(slope, vector_cost(rho, dim, m.len()))),
-                        BasisSize::Equation3 => d.known_count(edge_length, params.pca_error),
-                    })
-                    .collect()
+                decompositions.iter().zip(&self.members).map(|(d, m)| known_size(d, edge_length, params, dim, m.len(), slope)).collect()
             })
             .collect()
     }
