@@ -293,17 +293,6 @@ impl<'a> Prepared<'a> {
         }
         rows
     }
-
-    /// [`Self::cluster_rows`] frame-major (frame, vertex, coordinate), as the fit takes them.
-    fn cluster_frames(&self, m: &[usize], range: std::ops::Range<usize>) -> Vec<f32> {
-        let mut frames = Vec::with_capacity(3 * range.len() * m.len());
-        for fr in range {
-            for &kk in m {
-                frames.extend_from_slice(&self.anim.position(fr, self.source[kk]));
-            }
-        }
-        frames
-    }
 }
 
 /// A cluster's PCA truncated by `params.basis_size`'s rule (`n` trajectories of `dim`
@@ -470,7 +459,9 @@ impl Analysis<'_, '_> {
                     .zip(&edges)
                     .zip(bases.iter().zip(&steps))
                     .map(|((m, e), (b, &step))| {
-                        let fitted = fit::fit_features(p.cluster_frames(m, range.clone()), dim, e, b, params.edge_fit_weight);
+                        let vertices: Vec<u32> = m.iter().map(|&kk| p.source[kk] as u32).collect();
+                        let frames = fit::ClusterFrames::new(&p.anim.positions, p.anim.vertex_count, range.clone(), &vertices);
+                        let fitted = fit::fit_features(frames, dim, e, b, params.edge_fit_weight);
                         fitted.iter().map(|&c| features::quantise(c / step)).collect()
                     })
                     .collect();

@@ -32,16 +32,55 @@ const PASS_FRAMES: usize = 32;
 /// Frames per task of Ê x.
 const FRAMES: usize = 8;
 
-/// The feature vectors (unquantised, n × N row-major) of a cluster's n trajectories, given
-/// as `positions` (frame-major: frame, vertex, coordinate; `dim` = 3 × frames) in `basis`,
-/// fitted to `edges` (pairs of vertex indices) with weight `weight` (λ ≥ 0). Weight 0 or no
-/// edges gives the orthogonal projections.
+/// A cluster's n trajectories where the animation holds them: its vertices picked out of
+/// frame-major positions (frame, vertex, coordinate) by index, not copied. A cluster's copy
+/// was a buffer of its trajectories' size at pcow's rate-control peak (2.4 MB).
+#[derive(Clone, Copy)]
+pub struct ClusterFrames<'a> {
+    positions: &'a [f32],
+    /// 3 × the animation's vertex count: one frame's values.
+    stride: usize,
+    first: usize,
+    frames: usize,
+    /// The animation's index of each of the cluster's vertices.
+    vertices: &'a [u32],
+}
+
+impl<'a> ClusterFrames<'a> {
+    /// Frames `frames` of the vertices `vertices` in `positions`, frame-major over
+    /// `vertex_count` vertices. Panics where those frames are not in `positions`.
+    pub fn new(positions: &'a [f32], vertex_count: usize, frames: std::ops::Range<usize>, vertices: &'a [u32]) -> Self {
+        let stride = 3 * vertex_count;
+        assert!(frames.end * stride <= positions.len() && frames.start <= frames.end, "frames {frames:?} of {vertex_count} vertices");
+        assert!(vertices.iter().all(|&v| (v as usize) < vertex_count), "a vertex beyond {vertex_count}");
+        ClusterFrames { positions, stride, first: frames.start, frames: frames.len(), vertices }
+    }
+
+    /// All vertices' values in the cluster's frame `t`.
+    #[inline]
+    fn frame(&self, t: usize) -> &'a [f32] {
+        let start = (self.first + t) * self.stride;
+        &self.positions[start..start + self.stride]
+    }
+
+    /// The offset of the cluster's vertex `v` in a frame.
+    #[inline]
+    fn at(&self, v: usize) -> usize {
+        3 * self.vertices[v] as usize
+    }
+}
+
+/// The feature vectors (unquantised, n × N row-major) of a cluster's n trajectories `frames`
+/// (`dim` = 3 × their frames) in `basis`, fitted to `edges` (pairs of the cluster's vertex
+/// indices) with weight `weight` (λ ≥ 0). Weight 0 or no edges gives the orthogonal
+/// projections.
 ///
-/// One cluster at a time, parallel inside. Frame-major, so that each frame's edges are summed
-/// on their own; the positions are the only buffer of the trajectories' size (the operator
-/// holds a few frames of trajectory space at a time).
-pub fn fit_features(positions: Vec<f32>, dim: usize, edges: &[(u32, u32)], basis: &ClusterBasis, weight: f64) -> Vec<f64> {
-    let n = positions.len().checked_div(dim).unwrap_or(0);
+/// One cluster at a time, parallel inside. Frame by frame, so that each frame's edges are
+/// summed on their own; no buffer of the trajectories' size (the operator holds a few frames of
+/// trajectory space at a time).
+pub fn fit_features(frames: ClusterFrames, dim: usize, edges: &[(u32, u32)], basis: &ClusterBasis, weight: f64) -> Vec<f64> {
+    assert_eq!(dim, 3 * frames.frames, "dim against the frames");
+    let n = if dim == 0 { 0 } else { frames.vertices.len() };
     let nb = basis.projector.nrows();
     let mut coefficients = vec![0f64; n * nb];
     if nb == 0 || n == 0 {
@@ -51,18 +90,18 @@ pub fn fit_features(positions: Vec<f32>, dim: usize, edges: &[(u32, u32)], basis
     // same bits), but all N of a vertex side by side: the projector's columns are contiguous.
     let projector = basis.projector.as_slice();
     coefficients.par_chunks_mut(nb).enumerate().for_each(|(v, c)| {
+        let at = frames.at(v);
         for (d, m) in basis.mean.iter().enumerate() {
-            let centred = positions[((d / 3) * n + v) * 3 + d % 3] as f64 - m;
+            let centred = frames.frame(d / 3)[at + d % 3] as f64 - m;
             for (c, p) in c.iter_mut().zip(&projector[d * nb..(d + 1) * nb]) {
                 *c += p * centred;
             }
         }
     });
-    let frames = dim / 3;
-    if weight == 0.0 || edges.is_empty() || frames == 0 {
+    if weight == 0.0 || edges.is_empty() {
         return coefficients;
     }
-    let op = Operator::new(positions, dim, edges, basis);
+    let op = Operator::new(frames, dim, edges, basis);
     let mean_weight = op.mean_weight();
     if !(mean_weight > 0.0 && mean_weight.is_finite()) {
         return coefficients;
@@ -74,7 +113,7 @@ pub fn fit_features(positions: Vec<f32>, dim: usize, edges: &[(u32, u32)], basis
     // crane's rate control peaked at 70 MiB, with these at 64. Their kernels compute in f32 too
     // (twice the lanes, and the edges' 1 / l³ without f64's square root and division: crane's
     // fit 2.3–3.8 → 1.3–1.5 s); the coefficients and the conjugate gradients stay f64.
-    let mut pass = Pass::new(n, nb, frames);
+    let mut pass = Pass::new(n, nb, dim / 3);
     let mut r = vec![0f64; n * nb];
     op.apply(&coefficients, &mut r, true, &mut pass);
     r.iter_mut().for_each(|b| *b *= scale);
@@ -127,15 +166,18 @@ fn rows_of(basis: &ClusterBasis, dim: usize, nb: usize) -> Vec<f32> {
 
 /// Bᵀ W B and the projections between coefficients and trajectory space, for one cluster.
 struct Operator<'a> {
-    /// The original trajectories, frame-major (frame, vertex, coordinate).
-    positions: Vec<f32>,
+    /// The original trajectories.
+    frames: ClusterFrames<'a>,
     dim: usize,
     n: usize,
     nb: usize,
     edges: &'a [(u32, u32)],
+    /// The edges' ends as offsets in a frame of `frames` (3 × the animation's vertex index).
+    ends: Vec<(usize, usize)>,
     /// Each edge's 1 / l³ in each frame (frame-major; NaN where [`inverse_cube`] has none):
     /// computed once, not in every step (their square roots and divisions were a tenth of
-    /// horse-gallop's rate control). One f32 per edge and frame, less than the positions.
+    /// horse-gallop's rate control). One f32 per edge and frame: the fit's largest buffer,
+    /// about the size of the cluster's trajectories.
     inverse_cubes: Vec<f32>,
     rows_of_basis: Vec<f32>,
     /// The basis vectors (D × N column-major, as `ClusterBasis::basis`), in f32.
@@ -159,21 +201,20 @@ impl Pass {
 }
 
 impl<'a> Operator<'a> {
-    fn new(positions: Vec<f32>, dim: usize, edges: &'a [(u32, u32)], basis: &'a ClusterBasis) -> Self {
-        let n = positions.len().checked_div(dim).unwrap_or(0);
+    fn new(frames: ClusterFrames<'a>, dim: usize, edges: &'a [(u32, u32)], basis: &'a ClusterBasis) -> Self {
+        let n = frames.vertices.len();
         let nb = basis.projector.nrows();
+        let ends: Vec<(usize, usize)> = edges.iter().map(|&(a, b)| (frames.at(a as usize), frames.at(b as usize))).collect();
         let mut inverse_cubes = vec![0f32; edges.len() * (dim / 3)];
-        if n > 0 {
-            inverse_cubes.par_chunks_mut(edges.len().max(1)).zip(positions.par_chunks(3 * n)).for_each(|(out, frame)| {
-                for (f, &(a, b)) in out.iter_mut().zip(edges) {
-                    let (a, b) = (3 * a as usize, 3 * b as usize);
-                    let d = [frame[a] - frame[b], frame[a + 1] - frame[b + 1], frame[a + 2] - frame[b + 2]];
-                    *f = inverse_cube(d).unwrap_or(f32::NAN);
-                }
-            });
-        }
+        inverse_cubes.par_chunks_mut(edges.len().max(1)).enumerate().for_each(|(t, out)| {
+            let frame = frames.frame(t);
+            for (f, &(a, b)) in out.iter_mut().zip(&ends) {
+                let d = [frame[a] - frame[b], frame[a + 1] - frame[b + 1], frame[a + 2] - frame[b + 2]];
+                *f = inverse_cube(d).unwrap_or(f32::NAN);
+            }
+        });
         let columns = basis.basis.iter().map(|&e| e as f32).collect();
-        Operator { positions, dim, n, nb, edges, inverse_cubes, rows_of_basis: rows_of(basis, dim, nb), columns, mean: &basis.mean }
+        Operator { frames, dim, n, nb, edges, ends, inverse_cubes, rows_of_basis: rows_of(basis, dim, nb), columns, mean: &basis.mean }
     }
 
     #[inline]
@@ -184,8 +225,8 @@ impl<'a> Operator<'a> {
     /// The edge vector d = p_a(t) − p_b(t) in the original and its squared length.
     #[inline]
     fn vector(&self, a: usize, b: usize, t: usize) -> ([f64; 3], f64) {
-        let frame = &self.positions[3 * t * self.n..];
-        let (pa, pb) = (&frame[3 * a..], &frame[3 * b..]);
+        let frame = self.frames.frame(t);
+        let (pa, pb) = (&frame[a..], &frame[b..]);
         let d = [pa[0] as f64 - pb[0] as f64, pa[1] as f64 - pb[1] as f64, pa[2] as f64 - pb[2] as f64];
         (d, d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
     }
@@ -197,8 +238,8 @@ impl<'a> Operator<'a> {
             .into_par_iter()
             .map(|t| {
                 let mut sum = 0f64;
-                for &(a, b) in self.edges {
-                    let (_, l2) = self.vector(a as usize, b as usize, t);
+                for &(a, b) in &self.ends {
+                    let (_, l2) = self.vector(a, b, t);
                     if l2 > 0.0 {
                         sum += 1.0 / l2.sqrt();
                     }
@@ -224,23 +265,25 @@ impl<'a> Operator<'a> {
         }
         let mut fill = starts.clone();
         let mut others = vec![(0u32, 0u32); starts[n]];
-        for (e, &(a, b)) in self.edges.iter().enumerate() {
-            others[fill[a as usize]] = (b, e as u32);
+        // The other end as its offset in a frame.
+        for (e, (&(a, b), &(pa, pb))) in self.edges.iter().zip(&self.ends).enumerate() {
+            others[fill[a as usize]] = (pb as u32, e as u32);
             fill[a as usize] += 1;
-            others[fill[b as usize]] = (a, e as u32);
+            others[fill[b as usize]] = (pa as u32, e as u32);
             fill[b as usize] += 1;
         }
         let edges = self.edges.len();
         let mut diagonal = vec![0f64; n * nb];
         diagonal.par_chunks_mut(nb).enumerate().for_each(|(v, out)| {
             let mut sums = vec![0f32; nb];
+            let at = self.frames.at(v);
             for t in 0..self.dim / 3 {
-                let frame = &self.positions[3 * t * n..3 * (t + 1) * n];
+                let frame = self.frames.frame(t);
                 let factors = &self.inverse_cubes[t * edges..(t + 1) * edges];
-                let p = &frame[3 * v..3 * v + 3];
+                let p = &frame[at..at + 3];
                 let mut m = [0f32; 6];
                 for &(o, e) in &others[starts[v]..starts[v + 1]] {
-                    let q = &frame[3 * o as usize..3 * o as usize + 3];
+                    let q = &frame[o as usize..o as usize + 3];
                     let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
                     // The table's 1 / l³, of ±d: the same bits (a negation is exact).
                     let f = factors[e as usize];
@@ -311,14 +354,14 @@ impl<'a> Operator<'a> {
         let n = self.n;
         z.par_chunks_mut(3 * n).zip(y.par_chunks(3 * n)).enumerate().for_each(|(t, (zf, yf))| {
             zf.iter_mut().for_each(|v| *v = 0.0);
-            let frame = &self.positions[3 * (first + t) * n..3 * (first + t + 1) * n];
+            let frame = self.frames.frame(first + t);
             let factors = &self.inverse_cubes[(first + t) * self.edges.len()..(first + t + 1) * self.edges.len()];
-            for (&(a, b), &f) in self.edges.iter().zip(factors) {
+            for ((&(a, b), &(pa, pb)), &f) in self.edges.iter().zip(&self.ends).zip(factors) {
                 if f.is_nan() {
                     continue;
                 }
                 let (a, b) = (3 * a as usize, 3 * b as usize);
-                let d = [frame[a] - frame[b], frame[a + 1] - frame[b + 1], frame[a + 2] - frame[b + 2]];
+                let d = [frame[pa] - frame[pb], frame[pa + 1] - frame[pb + 1], frame[pa + 2] - frame[pb + 2]];
                 let dy = [yf[a] - yf[b], yf[a + 1] - yf[b + 1], yf[a + 2] - yf[b + 2]];
                 let g = (d[0] * dy[0] + d[1] * dy[1] + d[2] * dy[2]) * f;
                 for k in 0..3 {
@@ -348,9 +391,15 @@ impl<'a> Operator<'a> {
                         *s += c * e;
                     }
                 }
+                let at = self.frames.at(v);
                 for (dd, &s) in s.iter().enumerate() {
                     let i = ((dd / 3) * n + v) * 3 + dd % 3;
-                    out[i] = if residual { (self.positions[start * n + i] as f64 - self.mean[start + dd] - s as f64) as f32 } else { s };
+                    out[i] = if residual {
+                        let p = self.frames.frame(start / 3 + dd / 3)[at + dd % 3];
+                        (p as f64 - self.mean[start + dd] - s as f64) as f32
+                    } else {
+                        s
+                    };
                 }
             }
         });
@@ -412,10 +461,18 @@ mod tests {
         (rows, edges)
     }
 
-    /// Vertex-major rows (n × dim) frame-major, as the fit takes them.
+    /// Vertex-major rows (n × dim) frame-major, as an animation holds them.
     fn frame_major(rows: &[f32], dim: usize) -> Vec<f32> {
         let n = rows.len() / dim;
         (0..dim / 3).flat_map(|t| (0..n).flat_map(move |v| (0..3).map(move |k| rows[v * dim + 3 * t + k]))).collect()
+    }
+
+    /// The fit of vertex-major rows as the whole of a frame-major animation.
+    fn fit(rows: &[f32], dim: usize, edges: &[(u32, u32)], b: &ClusterBasis, weight: f64) -> Vec<f64> {
+        let n = rows.len().checked_div(dim).unwrap_or(0);
+        let positions = frame_major(rows, dim);
+        let vertices: Vec<u32> = (0..n as u32).collect();
+        fit_features(ClusterFrames::new(&positions, n, 0..dim / 3, &vertices), dim, edges, b, weight)
     }
 
     /// Σ w (u · (error_a − error_b))² over edges and frames, and Σ |error|², of coefficients c.
@@ -448,15 +505,15 @@ mod tests {
         let dim = 3 * frames;
         let (rows, edges) = strip(10, frames);
         let b = basis(dim, 4, 7);
-        let plain = fit_features(frame_major(&rows, dim), dim, &edges, &b, 0.0);
-        let fitted = fit_features(frame_major(&rows, dim), dim, &edges, &b, 10.0);
+        let plain = fit(&rows, dim, &edges, &b, 0.0);
+        let fitted = fit(&rows, dim, &edges, &b, 10.0);
         let (along0, vertex0) = errors(&rows, dim, &edges, &b, &plain);
         let (along1, vertex1) = errors(&rows, dim, &edges, &b, &fitted);
         assert!(along1 < 0.9 * along0, "along-edge error {along1} against {along0}");
         // The orthogonal projection is the least vertex error: the fit pays some.
         assert!(vertex1 >= vertex0 && vertex1 < 1.5 * vertex0, "vertex error {vertex1} against {vertex0}");
         // A heavier weight goes further along the edges.
-        let (along2, _) = errors(&rows, dim, &edges, &b, &fit_features(frame_major(&rows, dim), dim, &edges, &b, 100.0));
+        let (along2, _) = errors(&rows, dim, &edges, &b, &fit(&rows, dim, &edges, &b, 100.0));
         assert!(along2 < along1, "{along2} against {along1}");
     }
 
@@ -466,8 +523,8 @@ mod tests {
         let dim = 3 * frames;
         let (rows, edges) = strip(6, frames);
         let b = basis(dim, 3, 3);
-        let plain = fit_features(frame_major(&rows, dim), dim, &edges, &b, 0.0);
-        assert_eq!(fit_features(frame_major(&rows, dim), dim, &[], &b, 10.0), plain);
+        let plain = fit(&rows, dim, &edges, &b, 0.0);
+        assert_eq!(fit(&rows, dim, &[], &b, 10.0), plain);
         for v in 0..rows.len() / dim {
             for j in 0..3 {
                 let c: f64 = (0..dim).map(|d| b.projector[(j, d)] * rows[v * dim + d] as f64).sum();
@@ -476,11 +533,11 @@ mod tests {
         }
         // Degenerate input: edges of no length, an empty basis, no rows.
         let still = vec![1f32; 2 * dim];
-        assert_eq!(fit_features(frame_major(&still, dim), dim, &[(0, 1)], &b, 10.0), fit_features(frame_major(&still, dim), dim, &[(0, 1)], &b, 0.0));
+        assert_eq!(fit(&still, dim, &[(0, 1)], &b, 10.0), fit(&still, dim, &[(0, 1)], &b, 0.0));
         let empty = ClusterBasis { mean: vec![0.0; dim], basis: DMatrix::zeros(dim, 0), projector: DMatrix::zeros(0, dim) };
-        assert!(fit_features(frame_major(&rows, dim), dim, &edges, &empty, 10.0).is_empty());
-        assert!(fit_features(Vec::new(), dim, &[], &b, 10.0).is_empty());
-        assert!(fit_features(Vec::new(), 0, &[], &b, 10.0).is_empty());
+        assert!(fit(&rows, dim, &edges, &empty, 10.0).is_empty());
+        assert!(fit(&[], dim, &[], &b, 10.0).is_empty());
+        assert!(fit_features(ClusterFrames::new(&[], 0, 0..0, &[]), 0, &[], &b, 10.0).is_empty());
     }
 
     #[test]
@@ -492,7 +549,8 @@ mod tests {
         let n = rows.len() / dim;
         let b = basis(dim, 3, 11);
         let positions = frame_major(&rows, dim);
-        let op = Operator::new(positions, dim, &edges, &b);
+        let vertices: Vec<u32> = (0..n as u32).collect();
+        let op = Operator::new(ClusterFrames::new(&positions, n, 0..frames, &vertices), dim, &edges, &b);
         let mut pass = Pass::new(n, 3, frames);
         let x: Vec<f64> = (0..n * 3).map(|i| ((i * 7919) % 13) as f64 / 13.0 - 0.5).collect();
         for residual in [false, true] {
@@ -523,6 +581,31 @@ mod tests {
                     assert!((got - want).abs() <= 1e-3 * (1.0 + want.abs()), "vertex {v}, vector {j}, residual {residual}: {got} against {want}");
                 }
             }
+        }
+    }
+
+    #[test]
+    fn a_cluster_picked_out_of_a_larger_animation_fits_as_its_own_copy() {
+        // The cluster's 12 vertices scattered among 31, its frames after 3 others and before 2.
+        let frames = PASS_FRAMES + 3;
+        let dim = 3 * frames;
+        let (rows, edges) = strip(6, frames);
+        let n = rows.len() / dim;
+        let b = basis(dim, 4, 5);
+        let (total, before, after) = (31usize, 3usize, 2usize);
+        let vertices: Vec<u32> = (0..n as u32).map(|v| (v * 7 + 4) % total as u32).collect();
+        let mut positions = vec![-9f32; 3 * total * (before + frames + after)];
+        for (v, &g) in vertices.iter().enumerate() {
+            for t in 0..frames {
+                let at = 3 * (total * (before + t) + g as usize);
+                positions[at..at + 3].copy_from_slice(&rows[v * dim + 3 * t..v * dim + 3 * t + 3]);
+            }
+        }
+        let picked = ClusterFrames::new(&positions, total, before..before + frames, &vertices);
+        for weight in [0.0, 10.0] {
+            let want = fit(&rows, dim, &edges, &b, weight);
+            let got = fit_features(picked, dim, &edges, &b, weight);
+            assert_eq!(got.iter().map(|c| c.to_bits()).collect::<Vec<_>>(), want.iter().map(|c| c.to_bits()).collect::<Vec<_>>(), "weight {weight}");
         }
     }
 }
