@@ -256,8 +256,14 @@ impl<'a> Prepared<'a> {
                         let n = rows.len() / dim.max(1);
                         if spare {
                             d.reserve(taken.max(d.estimated_count(n, edge_length, params.pca_error / 4.0)) + 8);
-                        } else {
+                        } else if params.basis_size == BasisSize::Equation3 {
                             d.keep(taken);
+                        } else {
+                            // The finish sizes this basis by another rule, from every cluster's
+                            // eigenvalues: room for it to take more than equation 3 did without
+                            // the PCA again (pcow at its rate-controlled settings: 6 clusters of
+                            // 12 took 1 to 6 more, each of them decomposed twice).
+                            d.keep(taken + taken / 4 + 4);
                         }
                         d
                     })
