@@ -77,7 +77,7 @@ impl<'a> ClusterFrames<'a> {
 ///
 /// One cluster at a time, parallel inside. Frame by frame, so that each frame's edges are
 /// summed on their own; no buffer of the trajectories' size (the operator holds a few frames of
-/// trajectory space at a time).
+/// trajectory space at a time). Panics where `dim` is not 3 × the frames' count.
 pub fn fit_features(frames: ClusterFrames, dim: usize, edges: &[(u32, u32)], basis: &ClusterBasis, weight: f64) -> Vec<f64> {
     assert_eq!(dim, 3 * frames.frames, "dim against the frames");
     let n = if dim == 0 { 0 } else { frames.vertices.len() };
@@ -265,11 +265,12 @@ impl<'a> Operator<'a> {
         }
         let mut fill = starts.clone();
         let mut others = vec![(0u32, 0u32); starts[n]];
-        // The other end as its offset in a frame.
-        for (e, (&(a, b), &(pa, pb))) in self.edges.iter().zip(&self.ends).enumerate() {
-            others[fill[a as usize]] = (pb as u32, e as u32);
+        // The other end as the animation's vertex index.
+        let vertices = self.frames.vertices;
+        for (e, &(a, b)) in self.edges.iter().enumerate() {
+            others[fill[a as usize]] = (vertices[b as usize], e as u32);
             fill[a as usize] += 1;
-            others[fill[b as usize]] = (pa as u32, e as u32);
+            others[fill[b as usize]] = (vertices[a as usize], e as u32);
             fill[b as usize] += 1;
         }
         let edges = self.edges.len();
@@ -283,7 +284,7 @@ impl<'a> Operator<'a> {
                 let p = &frame[at..at + 3];
                 let mut m = [0f32; 6];
                 for &(o, e) in &others[starts[v]..starts[v + 1]] {
-                    let q = &frame[o as usize..o as usize + 3];
+                    let q = &frame[3 * o as usize..3 * o as usize + 3];
                     let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
                     // The table's 1 / l³, of ±d: the same bits (a negation is exact).
                     let f = factors[e as usize];

@@ -603,8 +603,12 @@ fn small_metric_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize, edg
         }
     });
     drop(g);
-    let upper: Vec<Vec<f64>> =
-        (0..n).into_par_iter().map(|j| (0..=j).map(|i| (i..n).map(|k| r[i * n + k] * t[j * n + k]).sum()).collect()).collect();
+    let mut upper = upper_zeros(n);
+    upper.as_mut_slice().par_chunks_mut(n.max(1)).enumerate().for_each(|(j, column)| {
+        for (i, x) in column[..=j].iter_mut().enumerate() {
+            *x = (i..n).map(|k| r[i * n + k] * t[j * n + k]).sum();
+        }
+    });
     drop(t);
     let eig = SymmetricEigen::new(mirror(upper));
     let order = descending(&eig.eigenvalues);
@@ -723,22 +727,27 @@ fn gram_between_rows(rows: &[f32], dim: usize, mean: &[f64]) -> DMatrix<f64> {
 /// Coordinates per block of [`gram_between_rows`]: its f64 block (64 × n) stays in cache.
 const GRAM_COORDINATES: usize = 64;
 
-fn upper_zeros(size: usize) -> Vec<Vec<f64>> {
-    (0..size).map(|j| vec![0f64; j + 1]).collect()
+/// A square matrix of zeros whose upper triangle [`add_cross`] fills and [`mirror`] copies
+/// down. One block, not a vector per column: D small blocks per cluster stayed in the malloc
+/// arenas' free memory.
+fn upper_zeros(size: usize) -> DMatrix<f64> {
+    DMatrix::zeros(size, size)
 }
 
 /// Adds the column dot products of `m` (column-major, `rows` per column) onto the upper
 /// triangle (`upper[j][i]`, i ≤ j), each continuing its sum in row order; columns in parallel.
-fn add_gram(upper: &mut [Vec<f64>], m: &[f64], rows: usize) {
+fn add_gram(upper: &mut DMatrix<f64>, m: &[f64], rows: usize) {
     add_cross(upper, m, m, rows);
 }
 
-/// Adds AᵀB's upper triangle (`upper[j][i]` += column i of `a` · column j of `b`, i ≤ j, in
-/// row order) for column-major `a` and `b` of `rows` rows; columns in parallel.
-fn add_cross(upper: &mut [Vec<f64>], a: &[f64], b: &[f64], rows: usize) {
+/// Adds AᵀB's upper triangle (`upper[(i, j)]` += column i of `a` · column j of `b`, i ≤ j,
+/// in row order) for column-major `a` and `b` of `rows` rows; columns in parallel.
+fn add_cross(upper: &mut DMatrix<f64>, a: &[f64], b: &[f64], rows: usize) {
     use rayon::prelude::*;
     let column = |c: usize| &a[c * rows..(c + 1) * rows];
-    upper.par_iter_mut().enumerate().for_each(|(j, out)| {
+    let size = upper.nrows().max(1);
+    upper.as_mut_slice().par_chunks_mut(size).enumerate().for_each(|(j, out)| {
+        let out = &mut out[..=j];
         let bj = &b[j * rows..(j + 1) * rows];
         // Eight entries at a time: eight independent sums (each still in index order)
         // that the compiler can keep in vector lanes.
@@ -765,16 +774,14 @@ fn add_cross(upper: &mut [Vec<f64>], a: &[f64], b: &[f64], rows: usize) {
     });
 }
 
-/// The symmetric matrix of an upper triangle (x·y = y·x in IEEE arithmetic).
-fn mirror(upper: Vec<Vec<f64>>) -> DMatrix<f64> {
-    let mut out = DMatrix::zeros(upper.len(), upper.len());
-    for (j, col) in upper.iter().enumerate() {
-        for (i, &v) in col.iter().enumerate() {
-            out[(i, j)] = v;
-            out[(j, i)] = v;
+/// The symmetric matrix of an upper triangle, in place (x·y = y·x in IEEE arithmetic).
+fn mirror(mut upper: DMatrix<f64>) -> DMatrix<f64> {
+    for j in 0..upper.ncols() {
+        for i in 0..j {
+            upper[(j, i)] = upper[(i, j)];
         }
     }
-    out
+    upper
 }
 
 fn descending(v: &DVector<f64>) -> Vec<usize> {
