@@ -467,7 +467,7 @@ impl Analysis<'_, '_> {
                     .map(|((m, e), (b, &step))| {
                         let vertices: Vec<u32> = m.iter().map(|&kk| p.source[kk] as u32).collect();
                         let frames = fit::ClusterFrames::new(&p.anim.positions, p.anim.vertex_count, range.clone(), &vertices);
-                        let fitted = fit::fit_features(frames, dim, e, b, params.edge_fit_weight);
+                        let fitted = fit::fit_features(frames, e, b, params.edge_fit_weight);
                         fitted.iter().map(|&c| features::quantise(c / step)).collect()
                     })
                     .collect();

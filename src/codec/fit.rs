@@ -71,15 +71,15 @@ impl<'a> ClusterFrames<'a> {
 }
 
 /// The feature vectors (unquantised, n × N row-major) of a cluster's n trajectories `frames`
-/// (`dim` = 3 × their frames) in `basis`, fitted to `edges` (pairs of the cluster's vertex
+/// in `basis` (of 3 × their frames' samples), fitted to `edges` (pairs of the cluster's vertex
 /// indices) with weight `weight` (λ ≥ 0). Weight 0 or no edges gives the orthogonal
 /// projections.
 ///
 /// One cluster at a time, parallel inside. Frame by frame, so that each frame's edges are
 /// summed on their own; no buffer of the trajectories' size (the operator holds a few frames of
-/// trajectory space at a time). Panics where `dim` is not 3 × the frames' count.
-pub fn fit_features(frames: ClusterFrames, dim: usize, edges: &[(u32, u32)], basis: &ClusterBasis, weight: f64) -> Vec<f64> {
-    assert_eq!(dim, 3 * frames.frames, "dim against the frames");
+/// trajectory space at a time).
+pub fn fit_features(frames: ClusterFrames, edges: &[(u32, u32)], basis: &ClusterBasis, weight: f64) -> Vec<f64> {
+    let dim = 3 * frames.frames;
     let n = if dim == 0 { 0 } else { frames.vertices.len() };
     let nb = basis.projector.nrows();
     let mut coefficients = vec![0f64; n * nb];
@@ -101,7 +101,7 @@ pub fn fit_features(frames: ClusterFrames, dim: usize, edges: &[(u32, u32)], bas
     if weight == 0.0 || edges.is_empty() {
         return coefficients;
     }
-    let op = Operator::new(frames, dim, edges, basis);
+    let op = Operator::new(frames, edges, basis);
     let mean_weight = op.mean_weight();
     if !(mean_weight > 0.0 && mean_weight.is_finite()) {
         return coefficients;
@@ -201,8 +201,8 @@ impl Pass {
 }
 
 impl<'a> Operator<'a> {
-    fn new(frames: ClusterFrames<'a>, dim: usize, edges: &'a [(u32, u32)], basis: &'a ClusterBasis) -> Self {
-        let n = frames.vertices.len();
+    fn new(frames: ClusterFrames<'a>, edges: &'a [(u32, u32)], basis: &'a ClusterBasis) -> Self {
+        let (n, dim) = (frames.vertices.len(), 3 * frames.frames);
         let nb = basis.projector.nrows();
         let ends: Vec<(usize, usize)> = edges.iter().map(|&(a, b)| (frames.at(a as usize), frames.at(b as usize))).collect();
         let mut inverse_cubes = vec![0f32; edges.len() * (dim / 3)];
@@ -473,7 +473,7 @@ mod tests {
         let n = rows.len().checked_div(dim).unwrap_or(0);
         let positions = frame_major(rows, dim);
         let vertices: Vec<u32> = (0..n as u32).collect();
-        fit_features(ClusterFrames::new(&positions, n, 0..dim / 3, &vertices), dim, edges, b, weight)
+        fit_features(ClusterFrames::new(&positions, n, 0..dim / 3, &vertices), edges, b, weight)
     }
 
     /// Σ w (u · (error_a − error_b))² over edges and frames, and Σ |error|², of coefficients c.
@@ -538,7 +538,7 @@ mod tests {
         let empty = ClusterBasis { mean: vec![0.0; dim], basis: DMatrix::zeros(dim, 0), projector: DMatrix::zeros(0, dim) };
         assert!(fit(&rows, dim, &edges, &empty, 10.0).is_empty());
         assert!(fit(&[], dim, &[], &b, 10.0).is_empty());
-        assert!(fit_features(ClusterFrames::new(&[], 0, 0..0, &[]), 0, &[], &b, 10.0).is_empty());
+        assert!(fit_features(ClusterFrames::new(&[], 0, 0..0, &[]), &[], &b, 10.0).is_empty());
     }
 
     #[test]
@@ -551,7 +551,7 @@ mod tests {
         let b = basis(dim, 3, 11);
         let positions = frame_major(&rows, dim);
         let vertices: Vec<u32> = (0..n as u32).collect();
-        let op = Operator::new(ClusterFrames::new(&positions, n, 0..frames, &vertices), dim, &edges, &b);
+        let op = Operator::new(ClusterFrames::new(&positions, n, 0..frames, &vertices), &edges, &b);
         let mut pass = Pass::new(n, 3, frames);
         let x: Vec<f64> = (0..n * 3).map(|i| ((i * 7919) % 13) as f64 / 13.0 - 0.5).collect();
         for residual in [false, true] {
@@ -605,7 +605,7 @@ mod tests {
         let picked = ClusterFrames::new(&positions, total, before..before + frames, &vertices);
         for weight in [0.0, 10.0] {
             let want = fit(&rows, dim, &edges, &b, weight);
-            let got = fit_features(picked, dim, &edges, &b, weight);
+            let got = fit_features(picked, &edges, &b, weight);
             assert_eq!(got.iter().map(|c| c.to_bits()).collect::<Vec<_>>(), want.iter().map(|c| c.to_bits()).collect::<Vec<_>>(), "weight {weight}");
         }
     }

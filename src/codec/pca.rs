@@ -735,7 +735,7 @@ fn upper_zeros(size: usize) -> DMatrix<f64> {
 }
 
 /// Adds the column dot products of `m` (column-major, `rows` per column) onto the upper
-/// triangle (`upper[j][i]`, i ≤ j), each continuing its sum in row order; columns in parallel.
+/// triangle (`upper[(i, j)]`, i ≤ j), each continuing its sum in row order; columns in parallel.
 fn add_gram(upper: &mut DMatrix<f64>, m: &[f64], rows: usize) {
     add_cross(upper, m, m, rows);
 }
