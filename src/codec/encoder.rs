@@ -249,7 +249,9 @@ impl<'a> Prepared<'a> {
                     .map(|(m, edges)| {
                         let rows = self.cluster_rows(m, range.clone());
                         let metric = (weight > 0.0).then(|| EdgeMetric::new(&rows, dim, edges, weight, edge_length));
-                        let d = decompose_with(&rows, dim, params.max_basis, metric);
+                        // Rate control's first steps go to finer errors (below): their directions too.
+                        let threshold = if spare { params.pca_error / 4.0 } else { params.pca_error };
+                        let d = decompose_with(&rows, dim, params.max_basis, metric, pca::First::ForError { edge_length, threshold });
                         let taken = d.truncate(&rows, edge_length, params.pca_error).basis.ncols();
                         // Rate control's first steps go to finer errors: room for a quarter of
                         // this one (a finer one computes the directions again).

@@ -11,6 +11,7 @@ pub mod basis;
 pub mod cluster;
 pub mod connectivity;
 mod decoder;
+mod eigen;
 mod encoder;
 pub mod entropy;
 mod error;

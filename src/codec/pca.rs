@@ -2,7 +2,8 @@
 //! C = S·Sᵀ (or of the smaller Gram matrix SᵀS, which has the same non-zero spectrum),
 //! and the basis size N chosen by equation 3 of the paper.
 
-use nalgebra::{DMatrix, DVector, SymmetricEigen};
+use super::eigen;
+use nalgebra::{DMatrix, DVector};
 use std::sync::Mutex;
 
 /// The PCA of one cluster's trajectories (before quantisation).
@@ -38,10 +39,10 @@ pub struct Decomposition {
     pub mean: Vec<f64>,
     /// Eigenvalues of every direction found, largest first.
     values: Vec<f64>,
-    /// The first of those directions (unit eigenvectors as columns), as many as
-    /// [`Decomposition::release`] left: the directions of up to `max_basis` per cluster are
-    /// the frames' size again (17 MB of f64 on samba), and a threshold takes a few of them.
-    /// A threshold that needs more computes them again from the rows, the same bits.
+    /// The first of those directions (unit eigenvectors as columns), as many as [`First`]
+    /// asked for and [`Decomposition::release`] left: the directions of up to `max_basis` per
+    /// cluster are the frames' size again (17 MB of f64 on samba), and a threshold takes a few
+    /// of them. A threshold that needs more computes them again from the rows, the same bits.
     held: Mutex<DMatrix<f64>>,
     /// The `decompose` bound and metric, to compute the directions again.
     max_basis: usize,
@@ -94,14 +95,41 @@ impl ErrorCurve {
 
 /// The decomposition of `rows` (n × D row-major) into at most `max_basis` directions.
 pub fn decompose(rows: &[f32], dim: usize, max_basis: usize) -> Decomposition {
-    decompose_with(rows, dim, max_basis, None)
+    decompose_with(rows, dim, max_basis, None, First::All)
 }
 
-/// [`decompose`] in the metric of `edges` when given (see [`EdgeMetric`]).
-pub fn decompose_with(rows: &[f32], dim: usize, max_basis: usize, edges: Option<EdgeMetric>) -> Decomposition {
+/// [`decompose`] in the metric of `edges` when given (see [`EdgeMetric`]), with the
+/// directions that `first` asks for computed at once (the others when a truncation needs them).
+pub fn decompose_with(rows: &[f32], dim: usize, max_basis: usize, edges: Option<EdgeMetric>, first: First) -> Decomposition {
     let mean = mean_trajectory(rows, dim);
-    let (values, vectors) = directions(rows, dim, &mean, max_basis, edges.as_ref());
+    let (values, vectors) = directions(rows, dim, &mean, max_basis, edges.as_ref(), first);
     Decomposition { mean, values, held: Mutex::new(vectors), max_basis, dim, edges, curve: Mutex::new(ErrorCurve::default()) }
+}
+
+/// Which directions a decomposition computes at once. Its eigenvalues are all known first,
+/// and in the paper's metric each vector costs D² (the reduction D³): a cluster's basis takes
+/// 20 to 40 of `max_basis` (200). In the edge metric a direction's value is its plain energy,
+/// known only from its vector, so every one is computed there.
+#[derive(Clone, Copy, Debug)]
+pub enum First {
+    All,
+    /// Those that the eigenvalues say equation 3 takes at `threshold` for `edge_length`
+    /// ([`Decomposition::estimated_count`]), and half as many again and 8 more.
+    ForError { edge_length: f64, threshold: f64 },
+    Count(usize),
+}
+
+impl First {
+    fn count(self, values: &[f64], n: usize, dim: usize) -> usize {
+        match self {
+            First::All => values.len(),
+            First::ForError { edge_length, threshold } => {
+                let c = estimated_count(values, n, dim, edge_length, threshold);
+                c + c / 2 + 8
+            }
+            First::Count(c) => c,
+        }
+    }
 }
 
 /// Edges between a cluster's trajectories and their weights: the directions are then those
@@ -187,7 +215,7 @@ impl EdgeMetric {
 
 /// The principal directions of `rows` around `mean` (in the metric of `edges`): the same bits
 /// on every call.
-fn directions(rows: &[f32], dim: usize, mean: &[f64], max_basis: usize, edges: Option<&EdgeMetric>) -> (Vec<f64>, DMatrix<f64>) {
+fn directions(rows: &[f32], dim: usize, mean: &[f64], max_basis: usize, edges: Option<&EdgeMetric>, first: First) -> (Vec<f64>, DMatrix<f64>) {
     let n = rows.len() / dim;
     let limit = max_basis.min(dim).min(n.saturating_sub(1));
     if limit == 0 {
@@ -195,7 +223,7 @@ fn directions(rows: &[f32], dim: usize, mean: &[f64], max_basis: usize, edges: O
     }
     match edges {
         Some(e) if !e.neighbours.is_empty() => metric_directions(rows, dim, mean, limit, e),
-        _ => principal_directions(rows, dim, mean, limit),
+        _ => principal_directions(rows, dim, mean, limit, first),
     }
 }
 
@@ -243,11 +271,7 @@ fn gram_metric_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize, edge
         }
         add_cross(&mut upper, &s, &z, r);
     }
-    let eig = SymmetricEigen::new(mirror(upper));
-    let order = descending(&eig.eigenvalues);
-    let top = order.first().map_or(0.0, |&i| eig.eigenvalues[i]).max(1e-300);
-    let count = order.iter().take(m).take_while(|&&i| eig.eigenvalues[i] > RANK_TOLERANCE * top).count();
-    DMatrix::from_fn(dim, count, |d, j| eig.eigenvectors[(d, order[j])])
+    eigen::largest(mirror(upper), m, RANK_TOLERANCE, |v| v.len()).1
 }
 
 /// Locks, taking the data of a poisoned lock (a panic elsewhere leaves it consistent).
@@ -350,29 +374,22 @@ impl Decomposition {
     /// How many vectors the eigenvalues say an error of `threshold` takes, for `n` rows: the
     /// mean absolute residual is about 0.8 of its root mean square (cheap: no pass over the rows).
     pub fn estimated_count(&self, n: usize, edge_length: f64, threshold: f64) -> usize {
-        let usable = self.usable();
-        let size = (n * self.dim).max(1) as f64;
-        let error = |tail: f64| 0.8 * (tail.max(0.0) / size).sqrt() / edge_length.max(f64::MIN_POSITIVE);
-        let mut tail: f64 = self.values[..usable].iter().sum();
-        let mut count = 0;
-        while count < usable && error(tail) > threshold {
-            tail -= self.values[count];
-            count += 1;
-        }
-        count
+        estimated_count(&self.values[..self.usable()], n, self.dim, edge_length, threshold)
     }
 
     /// The directions before the rank: beyond it, eigenvalues are rounding noise and no
     /// vector there is taken.
     fn usable(&self) -> usize {
-        let top = self.values.first().copied().unwrap_or(0.0).max(1e-300);
-        self.values.iter().position(|&v| v <= RANK_TOLERANCE * top).unwrap_or(self.values.len())
+        usable(&self.values)
     }
 
-    /// Makes sure the first `count` directions are held, computing them again if released.
+    /// Makes sure the first `count` directions are held, computing them again (and half as
+    /// many more, as a truncation that needs more may soon need more again) if released or
+    /// never computed.
     fn hold_at_least(&self, held: &mut DMatrix<f64>, rows: &[f32], count: usize) {
         if held.ncols() < count.min(self.values.len()) {
-            let (values, vectors) = directions(rows, self.dim, &self.mean, self.max_basis, self.edges.as_ref());
+            let first = First::Count(count + count / 2 + 8);
+            let (values, vectors) = directions(rows, self.dim, &self.mean, self.max_basis, self.edges.as_ref(), first);
             debug_assert_eq!(values, self.values, "the directions are computed again with other bits");
             *held = vectors;
         }
@@ -453,6 +470,27 @@ impl Decomposition {
     }
 }
 
+/// The count of [`Decomposition::estimated_count`] from the eigenvalues (largest first) of
+/// `n` rows of `dim`: the mean absolute residual is about 0.8 of its root mean square.
+fn estimated_count(values: &[f64], n: usize, dim: usize, edge_length: f64, threshold: f64) -> usize {
+    let usable = usable(values);
+    let size = (n * dim).max(1) as f64;
+    let error = |tail: f64| 0.8 * (tail.max(0.0) / size).sqrt() / edge_length.max(f64::MIN_POSITIVE);
+    let mut tail: f64 = values[..usable].iter().sum();
+    let mut count = 0;
+    while count < usable && error(tail) > threshold {
+        tail -= values[count];
+        count += 1;
+    }
+    count
+}
+
+/// How many of `values` (largest first) come before the rank.
+fn usable(values: &[f64]) -> usize {
+    let top = values.first().copied().unwrap_or(0.0).max(1e-300);
+    values.iter().position(|&v| v <= RANK_TOLERANCE * top).unwrap_or(values.len())
+}
+
 /// The slope of the equal-slope basis sizes ([`Decomposition::count_at_slope`]) for one
 /// segment's clusters (each with its row count and the cost of one of its vectors): where
 /// equation 3 at `threshold` would end them, on average in ln, weighted by rows. So the
@@ -518,39 +556,29 @@ const RANK_TOLERANCE: f64 = 1e-12;
 
 /// The top `m` eigenpairs of SᵀS (D × D) for S the rows centred on `mean`, computed from
 /// whichever of SᵀS and SSᵀ is smaller.
-fn principal_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize) -> (Vec<f64>, DMatrix<f64>) {
+fn principal_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize, first: First) -> (Vec<f64>, DMatrix<f64>) {
     let n = rows.len() / dim;
+    let wanted = |values: &[f64]| first.count(values, n, dim);
     let (values, vectors) = if n >= dim {
         // SᵀS straight from the rows: S in f64 (n × D) is not made, a large cluster's
         // biggest matrix beside the rows (two of them in flight at the encoder's peak).
-        let c = gram_of_rows(rows, dim, mean);
-        let eig = SymmetricEigen::new(c);
-        let order = descending(&eig.eigenvalues);
-        let vals: Vec<f64> = order.iter().take(m).map(|&i| eig.eigenvalues[i].max(0.0)).collect();
-        let vecs = DMatrix::from_fn(dim, vals.len(), |d, j| eig.eigenvectors[(d, order[j])]);
-        (vals, vecs)
+        eigen::largest(gram_of_rows(rows, dim, mean), m, RANK_TOLERANCE, wanted)
     } else {
         // SSᵀ from the rows, a few coordinates at a time (Sᵀ in f64, D × n, was the largest
         // matrix of pcow's one-shot peak); Sᵀu is summed from the rows.
-        let g = gram_between_rows(rows, dim, mean);
-        let eig = SymmetricEigen::new(g);
-        let order = descending(&eig.eigenvalues);
-        let mut vals = Vec::new();
+        // Beyond the rank (not returned), eigenvalues are rounding noise and Sᵀu points anywhere.
+        let (mut vals, u) = eigen::largest(gram_between_rows(rows, dim, mean), m, RANK_TOLERANCE, wanted);
         let mut cols: Vec<DVector<f64>> = Vec::new();
-        let top = order.first().map_or(0.0, |&i| eig.eigenvalues[i]);
-        for &i in order.iter().take(m) {
-            let lambda = eig.eigenvalues[i];
-            // Beyond the rank, eigenvalues are rounding noise and Sᵀu points anywhere.
-            if lambda <= RANK_TOLERANCE * top.max(1e-300) {
+        for i in 0..u.ncols() {
+            let v = centred_product(rows, mean, u.column(i).as_slice());
+            let Some(v) = orthonormal_to(&cols, v) else {
+                vals.truncate(i);
                 break;
-            }
-            let v = centred_product(rows, mean, eig.eigenvectors.column(i).as_slice());
-            let Some(v) = orthonormal_to(&cols, v) else { break };
-            vals.push(lambda);
+            };
             cols.push(v);
         }
         // The n × n eigenvectors go before the columns are copied into one matrix.
-        drop(eig);
+        drop(u);
         let vecs = if cols.is_empty() { DMatrix::zeros(dim, 0) } else { DMatrix::from_columns(&cols) };
         (vals, vecs)
     };
@@ -610,21 +638,15 @@ fn small_metric_directions(rows: &[f32], dim: usize, mean: &[f64], m: usize, edg
         }
     });
     drop(t);
-    let eig = SymmetricEigen::new(mirror(upper));
-    let order = descending(&eig.eigenvalues);
-    let top = order.first().map_or(0.0, |&i| eig.eigenvalues[i]).max(1e-300);
+    let (_, eigenvectors) = eigen::largest(mirror(upper), m, RANK_TOLERANCE, |v| v.len());
     let mut cols: Vec<DVector<f64>> = Vec::new();
-    for &i in order.iter().take(m) {
-        if eig.eigenvalues[i] <= RANK_TOLERANCE * top {
-            break;
-        }
-        let y = eig.eigenvectors.column(i);
+    for y in eigenvectors.column_iter() {
         let x: Vec<f64> = (0..n).map(|row| (0..=row).map(|k| r[k * n + row] * y[k]).sum()).collect();
         // Sᵀx from the rows (S is not held beside the n × n matrices).
         let Some(v) = orthonormal_to(&cols, centred_product(rows, mean, &x)) else { break };
         cols.push(v);
     }
-    drop((eig, r));
+    drop((eigenvectors, r));
     if cols.is_empty() { DMatrix::zeros(dim, 0) } else { DMatrix::from_columns(&cols) }
 }
 
@@ -784,11 +806,6 @@ fn mirror(mut upper: DMatrix<f64>) -> DMatrix<f64> {
     upper
 }
 
-fn descending(v: &DVector<f64>) -> Vec<usize> {
-    let mut order: Vec<usize> = (0..v.len()).collect();
-    order.sort_by(|&a, &b| v[b].total_cmp(&v[a]).then(a.cmp(&b)));
-    order
-}
 
 #[cfg(test)]
 mod tests {
@@ -971,7 +988,7 @@ mod tests {
         let along = |d: &Decomposition, v: &[f64]| lock(&d.held).column(0).iter().zip(v).map(|(a, b)| a * b).sum::<f64>().abs();
         let plain = decompose(&rows, dim, 4);
         assert!(along(&plain, &u) > 0.999, "the plain PCA takes the ramp first");
-        let metric = decompose_with(&rows, dim, 4, Some(EdgeMetric::new(&rows, dim, &edges, 1.0, 1.0)));
+        let metric = decompose_with(&rows, dim, 4, Some(EdgeMetric::new(&rows, dim, &edges, 1.0, 1.0)), First::All);
         assert!(along(&metric, &w) > 0.999, "the edge metric takes the zigzag first");
         // Its values are each direction's plain energy (n · rms²), whatever the order.
         let all = metric.truncate_to(&rows, 1.0, 4);
@@ -980,7 +997,7 @@ mod tests {
         }
         assert!(metric.gains()[0] < metric.gains()[1]);
         // No edges: the plain PCA, bit for bit.
-        let none = decompose_with(&rows, dim, 4, Some(EdgeMetric::new(&rows, dim, &[], 1.0, 1.0)));
+        let none = decompose_with(&rows, dim, 4, Some(EdgeMetric::new(&rows, dim, &[], 1.0, 1.0)), First::All);
         assert_eq!(*lock(&none.held), *lock(&plain.held));
         assert_eq!(none.values, plain.values);
     }
@@ -1009,8 +1026,8 @@ mod tests {
         let rows = noisy_rows(n, dim);
         let edges: Vec<(u32, u32)> = (0..n as u32 - 1).map(|i| (i, i + 1)).chain((0..n as u32 - 7).map(|i| (i, i + 7))).collect();
         let metric = || Some(EdgeMetric::new(&rows, dim, &edges, 2.0, 0.5));
-        let fresh = decompose_with(&rows, dim, 40, metric()).truncate(&rows, 0.5, 1e-4);
-        let d = decompose_with(&rows, dim, 40, metric());
+        let fresh = decompose_with(&rows, dim, 40, metric(), First::All).truncate(&rows, 0.5, 1e-4);
+        let d = decompose_with(&rows, dim, 40, metric(), First::All);
         let loose = d.truncate(&rows, 0.5, 0.05);
         d.keep(loose.basis.ncols());
         let tight = d.truncate(&rows, 0.5, 1e-4);
