@@ -434,6 +434,18 @@ mod tests {
     }
 
     #[test]
+    fn a_decaying_spectrum_with_repeated_values_gives_orthonormal_pairs() {
+        // A PCA's spectrum: eigenvalues falling over ten decades, in runs of four equal ones,
+        // in the eigenvectors of a random rotation (Q of a QR), so that the tail is one group.
+        let n = 80;
+        let q = random_symmetric(n, 11).qr().q();
+        let values = DMatrix::from_fn(n, n, |i, j| if i == j { 10f64.powf(-((i / 4) as f64) / 2.0) } else { 0.0 });
+        let a = &q * values * q.transpose();
+        assert_eq!(check(&a, 60, 1e-12), 60);
+        assert_eq!(check(&a, n, 3e-8), 64, "eigenvalues under 3e-8 of the largest are left out");
+    }
+
+    #[test]
     fn nothing_of_a_zero_or_empty_matrix() {
         assert_eq!(largest(DMatrix::zeros(8, 8), 8, 1e-12, |v| v.len()).0.len(), 0);
         assert_eq!(largest(DMatrix::zeros(0, 0), 8, 1e-12, |v| v.len()).1.ncols(), 0);
