@@ -327,18 +327,31 @@ impl<'a> Operator<'a> {
             let (y, z) = (&mut pass.y[..3 * n * count], &mut pass.z[..3 * n * count]);
             self.to_trajectories(x, y, first, residual);
             self.edges_into(y, z, first);
-            // Êᵀ z: a block of vertices at a time, so that each frame's part of z is read in
-            // one run.
+            // Êᵀ z: a block of vertices at a time; for each vertex its z over the pass's samples
+            // side by side, then its sums a tile at a time held in registers over those samples
+            // (each sum still taken over the samples in order, as one sample at a time over
+            // all the sums took it).
+            let samples = 3 * first..3 * (first + count);
             sums.par_chunks_mut(BLOCK * nb).enumerate().for_each(|(block, sums)| {
                 let v0 = block * BLOCK;
-                for d in 3 * first..3 * (first + count) {
-                    let (t, k) = (d / 3 - first, d % 3);
-                    let e = self.basis_row(d);
-                    for (i, c) in sums.chunks_exact_mut(nb).enumerate() {
-                        let zv = z[(t * n + v0 + i) * 3 + k];
-                        for (c, e) in c.iter_mut().zip(e) {
-                            *c += e * zv;
-                        }
+                let mut zs = [0f32; 3 * PASS_FRAMES];
+                for (i, c) in sums.chunks_exact_mut(nb).enumerate() {
+                    for (t, zt) in zs[..3 * count].chunks_exact_mut(3).enumerate() {
+                        zt.copy_from_slice(&z[(t * n + v0 + i) * 3..(t * n + v0 + i) * 3 + 3]);
+                    }
+                    let zs = &zs[..3 * count];
+                    let mut j0 = 0;
+                    while j0 + 8 <= nb {
+                        self.add_tile::<8>(&mut c[j0..j0 + 8], zs, samples.start, j0);
+                        j0 += 8;
+                    }
+                    if j0 + 4 <= nb {
+                        self.add_tile::<4>(&mut c[j0..j0 + 4], zs, samples.start, j0);
+                        j0 += 4;
+                    }
+                    while j0 < nb {
+                        self.add_tile::<1>(&mut c[j0..j0 + 1], zs, samples.start, j0);
+                        j0 += 1;
                     }
                 }
             });
@@ -346,6 +359,20 @@ impl<'a> Operator<'a> {
         for (o, s) in out.iter_mut().zip(sums.iter()) {
             *o = *s as f64;
         }
+    }
+
+    /// c[l] += Σ_d Ê[d][j0 + l] · zs[d − d0] over the samples d0, d0 + 1, … of `zs`, in that
+    /// order, with the W sums in registers.
+    #[inline]
+    fn add_tile<const W: usize>(&self, c: &mut [f32], zs: &[f32], d0: usize, j0: usize) {
+        let mut acc: [f32; W] = c.try_into().expect("a tile");
+        for (d, &zv) in (d0..).zip(zs) {
+            let e = &self.basis_row(d)[j0..j0 + W];
+            for l in 0..W {
+                acc[l] += e[l] * zv;
+            }
+        }
+        c.copy_from_slice(&acc);
     }
 
     /// z = Bᵀ W B y in trajectory space for the frames from `first` on (y, z frame-major,
@@ -384,14 +411,30 @@ impl<'a> Operator<'a> {
             let dims = out.len() / n;
             let mut sums = [0f32; 3 * FRAMES];
             for v in 0..n {
-                let s = &mut sums[..dims];
-                s.iter_mut().for_each(|s| *s = 0.0);
-                for (j, &c) in x[v * nb..(v + 1) * nb].iter().enumerate() {
-                    let c = c as f32;
-                    for (s, e) in s.iter_mut().zip(&self.columns[j * dim + start..j * dim + start + dims]) {
-                        *s += c * e;
+                let coefficients = &x[v * nb..(v + 1) * nb];
+                if dims == 3 * FRAMES {
+                    // A whole task's frames: sums of a length known here, which stay in
+                    // registers across the N columns (the same operations in the same order).
+                    let mut s = [0f32; 3 * FRAMES];
+                    for (j, &c) in coefficients.iter().enumerate() {
+                        let c = c as f32;
+                        let e: &[f32; 3 * FRAMES] = self.columns[j * dim + start..j * dim + start + dims].try_into().expect("a task's samples");
+                        for k in 0..3 * FRAMES {
+                            s[k] += c * e[k];
+                        }
+                    }
+                    sums = s;
+                } else {
+                    let s = &mut sums[..dims];
+                    s.iter_mut().for_each(|s| *s = 0.0);
+                    for (j, &c) in coefficients.iter().enumerate() {
+                        let c = c as f32;
+                        for (s, e) in s.iter_mut().zip(&self.columns[j * dim + start..j * dim + start + dims]) {
+                            *s += c * e;
+                        }
                     }
                 }
+                let s = &sums[..dims];
                 let at = self.frames.at(v);
                 for (dd, &s) in s.iter().enumerate() {
                     let i = ((dd / 3) * n + v) * 3 + dd % 3;
