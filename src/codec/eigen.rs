@@ -5,9 +5,9 @@
 //!
 //! Why not a full decomposition (nalgebra's `SymmetricEigen`): it accumulates all D
 //! eigenvectors, in a second D × D matrix beside the reflections, by rotations that cost
-//! several times the reduction; a cluster's basis takes a few of its D (up to 768)
-//! directions. Here the matrix given is the only D × D block, and the vectors cost
-//! D² per direction taken.
+//! several times the reduction; a cluster's basis takes a few of its D (768 with the default
+//! segments of 256 frames) directions. Here the matrix given is the only D × D block, and
+//! the vectors cost D² per direction taken.
 //!
 //! Plain loops in a fixed order: the encoder's output must not depend on the machine or the
 //! thread count.
