@@ -249,15 +249,15 @@ impl<'a> Prepared<'a> {
                     .map(|(m, edges)| {
                         let rows = self.cluster_rows(m, range.clone());
                         let metric = (weight > 0.0).then(|| EdgeMetric::new(&rows, dim, edges, weight, edge_length));
-                        // Rate control's first steps go to finer errors (below): their directions too.
-                        let threshold = if spare { params.pca_error / 4.0 } else { params.pca_error };
+                        // Rate control's first steps go to finer errors: directions computed, and
+                        // kept, for a quarter of this one (a finer one computes them again).
+                        let finer = params.pca_error / 4.0;
+                        let threshold = if spare { finer } else { params.pca_error };
                         let d = decompose_with(&rows, dim, params.max_basis, metric, pca::First::ForError { edge_length, threshold });
                         let taken = d.truncate(&rows, edge_length, params.pca_error).basis.ncols();
-                        // Rate control's first steps go to finer errors: room for a quarter of
-                        // this one (a finer one computes the directions again).
                         let n = rows.len() / dim.max(1);
                         if spare {
-                            d.reserve(taken.max(d.estimated_count(n, edge_length, params.pca_error / 4.0)) + 8);
+                            d.reserve(taken.max(d.estimated_count(n, edge_length, finer)) + 8);
                         } else if params.basis_size == BasisSize::Equation3 {
                             d.keep(taken);
                         } else {

@@ -331,7 +331,7 @@ impl<'a> Operator<'a> {
             // side by side, then its sums a tile at a time held in registers over those samples
             // (each sum still taken over the samples in order, as one sample at a time over
             // all the sums took it).
-            let samples = 3 * first..3 * (first + count);
+            let d0 = 3 * first;
             sums.par_chunks_mut(BLOCK * nb).enumerate().for_each(|(block, sums)| {
                 let v0 = block * BLOCK;
                 let mut zs = [0f32; 3 * PASS_FRAMES];
@@ -342,15 +342,15 @@ impl<'a> Operator<'a> {
                     let zs = &zs[..3 * count];
                     let mut j0 = 0;
                     while j0 + 8 <= nb {
-                        self.add_tile::<8>(&mut c[j0..j0 + 8], zs, samples.start, j0);
+                        self.add_tile::<8>(&mut c[j0..j0 + 8], zs, d0, j0);
                         j0 += 8;
                     }
                     if j0 + 4 <= nb {
-                        self.add_tile::<4>(&mut c[j0..j0 + 4], zs, samples.start, j0);
+                        self.add_tile::<4>(&mut c[j0..j0 + 4], zs, d0, j0);
                         j0 += 4;
                     }
                     while j0 < nb {
-                        self.add_tile::<1>(&mut c[j0..j0 + 1], zs, samples.start, j0);
+                        self.add_tile::<1>(&mut c[j0..j0 + 1], zs, d0, j0);
                         j0 += 1;
                     }
                 }

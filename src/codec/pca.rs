@@ -806,7 +806,6 @@ fn mirror(mut upper: DMatrix<f64>) -> DMatrix<f64> {
     upper
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;
