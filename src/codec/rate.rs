@@ -327,6 +327,14 @@ fn same_but_error(a: &Params, b: &Params) -> bool {
 
 /// Finds the settings that meet `options.target` best.
 pub fn search(anim: &Animation, options: &RateOptions) -> Result<RateOutcome, RateError> {
+    // A search runs tens of thousands of short parallel loops (the fit's passes most of all).
+    // Started from a thread outside rayon's pool, each one is handed to a worker while the
+    // caller sleeps: two context switches apiece, 6 of pcow's 37 CPU-seconds in the kernel.
+    // On a worker they are joins. (In a pool already, this runs in place.)
+    rayon::scope(|_| search_on_worker(anim, options))
+}
+
+fn search_on_worker(anim: &Animation, options: &RateOptions) -> Result<RateOutcome, RateError> {
     let t = options.target.value();
     if !t.is_finite() || t < 0.0 {
         return Err(RateError::InvalidTarget(format!("{} {t} must be a finite number ≥ 0", options.target.name())));
