@@ -32,6 +32,14 @@ const PASS_FRAMES: usize = 32;
 /// Frames per task of Ê x.
 const FRAMES: usize = 8;
 
+/// Vertices whose Êᵀ z sums are taken together.
+const GROUP: usize = 4;
+
+/// Marks an entry of [`Operator`]'s `incident` whose vertex is the edge's second end. Edge
+/// indices stay below it: a cluster's edges are at most 3 per triangle, and the connectivity
+/// encoder takes at most u32::MAX / 12 triangles.
+const AT_B: u32 = 1 << 31;
+
 /// A cluster's n trajectories where the animation holds them: its vertices picked out of
 /// frame-major positions (frame, vertex, coordinate) by index, not copied. A cluster's copy
 /// was a buffer of its trajectories' size at pcow's rate-control peak (2.4 MB).
@@ -179,6 +187,10 @@ struct Operator<'a> {
     /// horse-gallop's rate control). One f32 per edge and frame: the fit's largest buffer,
     /// about the size of the cluster's trajectories.
     inverse_cubes: Vec<f32>,
+    /// Each vertex's edges in edge order (`incident[starts[v]..starts[v + 1]]`), the edge's
+    /// index with [`AT_B`] set where v is its second end.
+    starts: Vec<usize>,
+    incident: Vec<u32>,
     rows_of_basis: Vec<f32>,
     /// The basis vectors (D × N column-major, as `ClusterBasis::basis`), in f32.
     columns: Vec<f32>,
@@ -214,7 +226,25 @@ impl<'a> Operator<'a> {
             }
         });
         let columns = basis.basis.iter().map(|&e| e as f32).collect();
-        Operator { frames, dim, n, nb, edges, ends, inverse_cubes, rows_of_basis: rows_of(basis, dim, nb), columns, mean: &basis.mean }
+        let mut starts = vec![0usize; n + 1];
+        for &(a, b) in edges {
+            starts[a as usize + 1] += 1;
+            starts[b as usize + 1] += 1;
+        }
+        for v in 0..n {
+            starts[v + 1] += starts[v];
+        }
+        debug_assert!(edges.len() < AT_B as usize);
+        let mut fill = starts.clone();
+        let mut incident = vec![0u32; starts[n]];
+        for (e, &(a, b)) in edges.iter().enumerate() {
+            incident[fill[a as usize]] = e as u32;
+            fill[a as usize] += 1;
+            incident[fill[b as usize]] = e as u32 | AT_B;
+            fill[b as usize] += 1;
+        }
+        let rows_of_basis = rows_of(basis, dim, nb);
+        Operator { frames, dim, n, nb, edges, ends, inverse_cubes, starts, incident, rows_of_basis, columns, mean: &basis.mean }
     }
 
     #[inline]
@@ -330,28 +360,20 @@ impl<'a> Operator<'a> {
             // Êᵀ z: a block of vertices at a time; for each vertex its z over the pass's samples
             // side by side, then its sums a tile at a time held in registers over those samples
             // (each sum still taken over the samples in order, as one sample at a time over
-            // all the sums took it).
+            // all the sums took it), four vertices together: each sum is a chain of additions,
+            // and one vertex's tile alone left the adder waiting on them.
             let d0 = 3 * first;
             sums.par_chunks_mut(BLOCK * nb).enumerate().for_each(|(block, sums)| {
                 let v0 = block * BLOCK;
-                let mut zs = [0f32; 3 * PASS_FRAMES];
-                for (i, c) in sums.chunks_exact_mut(nb).enumerate() {
-                    for (t, zt) in zs[..3 * count].chunks_exact_mut(3).enumerate() {
-                        zt.copy_from_slice(&z[(t * n + v0 + i) * 3..(t * n + v0 + i) * 3 + 3]);
-                    }
-                    let zs = &zs[..3 * count];
-                    let mut j0 = 0;
-                    while j0 + 8 <= nb {
-                        self.add_tile::<8>(&mut c[j0..j0 + 8], zs, d0, j0);
-                        j0 += 8;
-                    }
-                    if j0 + 4 <= nb {
-                        self.add_tile::<4>(&mut c[j0..j0 + 4], zs, d0, j0);
-                        j0 += 4;
-                    }
-                    while j0 < nb {
-                        self.add_tile::<1>(&mut c[j0..j0 + 1], zs, d0, j0);
-                        j0 += 1;
+                let mut groups = sums.chunks_mut(GROUP * nb);
+                for (g, c) in (0..).zip(&mut groups) {
+                    let v = v0 + g * GROUP;
+                    if c.len() == GROUP * nb {
+                        self.add_group::<GROUP>(c, z, v, count, d0);
+                    } else {
+                        for (i, c) in c.chunks_exact_mut(nb).enumerate() {
+                            self.add_group::<1>(c, z, v + i, count, d0);
+                        }
                     }
                 }
             });
@@ -361,43 +383,98 @@ impl<'a> Operator<'a> {
         }
     }
 
-    /// c[l] += Σ_d Ê[d][j0 + l] · zs[d − d0] over the samples d0, d0 + 1, … of `zs`, in that
-    /// order, with the W sums in registers.
+    /// The sums of G vertices from `v` on (`c`: G × N) plus Êᵀ z over the pass's `count`
+    /// frames from sample `d0`: each vertex's z over those samples gathered, then the sums
+    /// 8, 4, then 1 at a time.
     #[inline]
-    fn add_tile<const W: usize>(&self, c: &mut [f32], zs: &[f32], d0: usize, j0: usize) {
-        let mut acc: [f32; W] = c.try_into().expect("a tile");
-        for (d, &zv) in (d0..).zip(zs) {
-            let e = &self.basis_row(d)[j0..j0 + W];
-            for l in 0..W {
-                acc[l] += e[l] * zv;
+    fn add_group<const G: usize>(&self, c: &mut [f32], z: &[f32], v: usize, count: usize, d0: usize) {
+        let (n, nb) = (self.n, self.nb);
+        let mut zs = [[0f32; 3 * PASS_FRAMES]; G];
+        for (g, zs) in zs.iter_mut().enumerate() {
+            for (t, zt) in zs[..3 * count].chunks_exact_mut(3).enumerate() {
+                zt.copy_from_slice(&z[(t * n + v + g) * 3..(t * n + v + g) * 3 + 3]);
             }
         }
-        c.copy_from_slice(&acc);
+        let mut j0 = 0;
+        while j0 + 8 <= nb {
+            self.add_tile::<G, 8>(c, &zs, 3 * count, d0, j0);
+            j0 += 8;
+        }
+        if j0 + 4 <= nb {
+            self.add_tile::<G, 4>(c, &zs, 3 * count, d0, j0);
+            j0 += 4;
+        }
+        while j0 < nb {
+            self.add_tile::<G, 1>(c, &zs, 3 * count, d0, j0);
+            j0 += 1;
+        }
+    }
+
+    /// For each of G vertices (sums `c[g N..]`, samples `zs[g]`): c[l] += Σ_d Ê[d][j0 + l] ·
+    /// zs[d − d0] over the samples d0, d0 + 1, … (`len` of them), in that order, the G × W
+    /// sums in registers.
+    #[inline]
+    fn add_tile<const G: usize, const W: usize>(&self, c: &mut [f32], zs: &[[f32; 3 * PASS_FRAMES]; G], len: usize, d0: usize, j0: usize) {
+        let nb = self.nb;
+        let mut acc = [[0f32; W]; G];
+        for (g, acc) in acc.iter_mut().enumerate() {
+            acc.copy_from_slice(&c[g * nb + j0..g * nb + j0 + W]);
+        }
+        for s in 0..len {
+            let e: &[f32; W] = self.basis_row(d0 + s)[j0..j0 + W].try_into().expect("a tile");
+            for (acc, zs) in acc.iter_mut().zip(zs) {
+                let zv = zs[s];
+                for l in 0..W {
+                    acc[l] += e[l] * zv;
+                }
+            }
+        }
+        for (g, acc) in acc.iter().enumerate() {
+            c[g * nb + j0..g * nb + j0 + W].copy_from_slice(acc);
+        }
     }
 
     /// z = Bᵀ W B y in trajectory space for the frames from `first` on (y, z frame-major,
     /// as many frames as they hold): for each frame and edge, the along-edge part of y_a − y_b,
-    /// weighted by 1 / l, back onto both ends along the edge: (d·Δy) d / l³.
+    /// weighted by 1 / l, back onto both ends along the edge: (d·Δy) d / l³. Each edge's term
+    /// first, then each vertex's sum over its edges in edge order: the sums a scatter over the
+    /// edges would take, in the same order (the same bits), without its chains of stores and
+    /// loads to the same vertex.
     fn edges_into(&self, y: &[f32], z: &mut [f32], first: usize) {
         let n = self.n;
-        z.par_chunks_mut(3 * n).zip(y.par_chunks(3 * n)).enumerate().for_each(|(t, (zf, yf))| {
-            zf.iter_mut().for_each(|v| *v = 0.0);
-            let frame = self.frames.frame(first + t);
-            let factors = &self.inverse_cubes[(first + t) * self.edges.len()..(first + t + 1) * self.edges.len()];
-            for ((&(a, b), &(pa, pb)), &f) in self.edges.iter().zip(&self.ends).zip(factors) {
-                if f.is_nan() {
-                    continue;
+        let edges = self.edges.len();
+        z.par_chunks_mut(3 * n).zip(y.par_chunks(3 * n)).enumerate().for_each_init(
+            || vec![[0f32; 3]; edges],
+            |terms, (t, (zf, yf))| {
+                let frame = self.frames.frame(first + t);
+                let factors = &self.inverse_cubes[(first + t) * edges..(first + t + 1) * edges];
+                for ((term, (&(a, b), &(pa, pb))), &f) in terms.iter_mut().zip(self.edges.iter().zip(&self.ends)).zip(factors) {
+                    if f.is_nan() {
+                        // Adding 0 leaves a sum as it is: no sum here is ever −0 (they start
+                        // at +0, and x + (−x) is +0).
+                        *term = [0.0; 3];
+                        continue;
+                    }
+                    let (a, b) = (3 * a as usize, 3 * b as usize);
+                    let d = [frame[pa] - frame[pb], frame[pa + 1] - frame[pb + 1], frame[pa + 2] - frame[pb + 2]];
+                    let dy = [yf[a] - yf[b], yf[a + 1] - yf[b + 1], yf[a + 2] - yf[b + 2]];
+                    let g = (d[0] * dy[0] + d[1] * dy[1] + d[2] * dy[2]) * f;
+                    *term = [g * d[0], g * d[1], g * d[2]];
                 }
-                let (a, b) = (3 * a as usize, 3 * b as usize);
-                let d = [frame[pa] - frame[pb], frame[pa + 1] - frame[pb + 1], frame[pa + 2] - frame[pb + 2]];
-                let dy = [yf[a] - yf[b], yf[a + 1] - yf[b + 1], yf[a + 2] - yf[b + 2]];
-                let g = (d[0] * dy[0] + d[1] * dy[1] + d[2] * dy[2]) * f;
-                for k in 0..3 {
-                    zf[a + k] += g * d[k];
-                    zf[b + k] -= g * d[k];
+                for (v, zv) in zf.chunks_exact_mut(3).enumerate() {
+                    let mut sum = [0f32; 3];
+                    for &e in &self.incident[self.starts[v]..self.starts[v + 1]] {
+                        let term = &terms[(e & !AT_B) as usize];
+                        if e & AT_B == 0 {
+                            sum = [sum[0] + term[0], sum[1] + term[1], sum[2] + term[2]];
+                        } else {
+                            sum = [sum[0] - term[0], sum[1] - term[1], sum[2] - term[2]];
+                        }
+                    }
+                    zv.copy_from_slice(&sum);
                 }
-            }
-        });
+            },
+        );
     }
 
     /// y_v = Ê x_v for every vertex (x: n × N; y frame-major, the frames from `first` on), or
@@ -629,6 +706,66 @@ mod tests {
     }
 
     #[test]
+    fn the_operator_gives_the_bits_of_its_plain_loops() {
+        // Sizes with every tail: vertex groups and blocks cut short, each tile width of the
+        // vectors (13 = 8 + 4 + 1, 29 = 3 × 8 + 4 + 1), a pass cut short.
+        for (len, nb) in [(5, 3), (19, 13), (40, 29)] {
+            let frames = PASS_FRAMES + 11;
+            let dim = 3 * frames;
+            let (rows, edges) = strip(len, frames);
+            let n = rows.len() / dim;
+            let b = basis(dim, nb, 5);
+            let positions = frame_major(&rows, dim);
+            let vertices: Vec<u32> = (0..n as u32).collect();
+            let op = Operator::new(ClusterFrames::new(&positions, n, 0..frames, &vertices), &edges, &b);
+            let mut pass = Pass::new(n, nb, frames);
+            let x: Vec<f64> = (0..n * nb).map(|i| ((i * 7919) % 23) as f64 / 23.0 - 0.5).collect();
+            for residual in [false, true] {
+                let mut out = vec![0f64; n * nb];
+                op.apply(&x, &mut out, residual, &mut pass);
+                // The same f32 operations one at a time: Ê x over j, the edges scattered onto
+                // both ends in edge order, Êᵀ z over d.
+                let mut y = vec![0f32; n * dim];
+                for v in 0..n {
+                    for d in 0..dim {
+                        let mut s = 0f32;
+                        for j in 0..nb {
+                            s += x[v * nb + j] as f32 * op.columns[j * dim + d];
+                        }
+                        y[v * dim + d] = if residual { (rows[v * dim + d] as f64 - b.mean[d] - s as f64) as f32 } else { s };
+                    }
+                }
+                let mut z = vec![0f32; n * dim];
+                for t in 0..frames {
+                    for (e, &(a, c)) in edges.iter().enumerate() {
+                        let f = op.inverse_cubes[t * edges.len() + e];
+                        if f.is_nan() {
+                            continue;
+                        }
+                        let (a, c) = (a as usize * dim + 3 * t, c as usize * dim + 3 * t);
+                        let p = |i: usize, k: usize| rows[i + k];
+                        let dv = [p(a, 0) - p(c, 0), p(a, 1) - p(c, 1), p(a, 2) - p(c, 2)];
+                        let g = (dv[0] * (y[a] - y[c]) + dv[1] * (y[a + 1] - y[c + 1]) + dv[2] * (y[a + 2] - y[c + 2])) * f;
+                        for k in 0..3 {
+                            z[a + k] += g * dv[k];
+                            z[c + k] -= g * dv[k];
+                        }
+                    }
+                }
+                for v in 0..n {
+                    for j in 0..nb {
+                        let mut s = 0f32;
+                        for d in 0..dim {
+                            s += op.basis_row(d)[j] * z[v * dim + d];
+                        }
+                        assert_eq!(out[v * nb + j].to_bits(), (s as f64).to_bits(), "{n} vertices, {nb} vectors, vertex {v}, vector {j}, residual {residual}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
     fn a_cluster_picked_out_of_a_larger_animation_fits_as_its_own_copy() {
         // The cluster's 12 vertices scattered among 31, its frames after 3 others and before 2.
         let frames = PASS_FRAMES + 3;
@@ -650,6 +787,29 @@ mod tests {
             let want = fit(&rows, dim, &edges, &b, weight);
             let got = fit_features(picked, &edges, &b, weight);
             assert_eq!(got.iter().map(|c| c.to_bits()).collect::<Vec<_>>(), want.iter().map(|c| c.to_bits()).collect::<Vec<_>>(), "weight {weight}");
+        }
+    }
+
+    /// Not a test: the time of one cluster's fit of rate control's size (samba's clusters:
+    /// about 1,000 vertices, 175 frames, 30 vectors), one thread and two, the best of five.
+    #[test]
+    #[ignore]
+    fn timing() {
+        let (len, frames, nb) = (500, 175, 30);
+        let dim = 3 * frames;
+        let (rows, edges) = strip(len, frames);
+        let b = basis(dim, nb, 7);
+        for threads in [1, 2] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let best = (0..5)
+                .map(|_| {
+                    let t = std::time::Instant::now();
+                    std::hint::black_box(pool.install(|| fit(&rows, dim, &edges, &b, 10.0)));
+                    t.elapsed()
+                })
+                .min()
+                .unwrap();
+            eprintln!("fit, {threads} thread(s): {best:?}");
         }
     }
 }
