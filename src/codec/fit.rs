@@ -284,25 +284,19 @@ impl<'a> Operator<'a> {
     /// M_vt = Σ over v's edges of d dᵀ / l³, and ê_tj vector j's 3 samples at frame t.
     fn edge_diagonal(&self) -> Vec<f64> {
         let (n, nb) = (self.n, self.nb);
-        // Each vertex's edges (the other end and the edge's index), in edge order.
-        let mut starts = vec![0usize; n + 1];
-        for &(a, b) in self.edges {
-            starts[a as usize + 1] += 1;
-            starts[b as usize + 1] += 1;
-        }
-        for v in 0..n {
-            starts[v + 1] += starts[v];
-        }
-        let mut fill = starts.clone();
-        let mut others = vec![(0u32, 0u32); starts[n]];
-        // The other end as the animation's vertex index.
+        // Each vertex's edges in edge order: the other end, as the animation's vertex index,
+        // and the edge's index.
         let vertices = self.frames.vertices;
-        for (e, &(a, b)) in self.edges.iter().enumerate() {
-            others[fill[a as usize]] = (vertices[b as usize], e as u32);
-            fill[a as usize] += 1;
-            others[fill[b as usize]] = (vertices[a as usize], e as u32);
-            fill[b as usize] += 1;
-        }
+        let others: Vec<(u32, u32)> = self
+            .incident
+            .iter()
+            .map(|&i| {
+                let e = i & !AT_B;
+                let (a, b) = self.edges[e as usize];
+                (vertices[if i & AT_B == 0 { b } else { a } as usize], e)
+            })
+            .collect();
+        let starts = &self.starts;
         let edges = self.edges.len();
         let mut diagonal = vec![0f64; n * nb];
         diagonal.par_chunks_mut(nb).enumerate().for_each(|(v, out)| {
