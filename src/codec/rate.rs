@@ -327,10 +327,10 @@ fn same_but_error(a: &Params, b: &Params) -> bool {
 
 /// Finds the settings that meet `options.target` best.
 pub fn search(anim: &Animation, options: &RateOptions) -> Result<RateOutcome, RateError> {
-    // A search runs tens of thousands of short parallel loops (the fit's passes most of all).
-    // Started from a thread outside rayon's pool, each one is handed to a worker while the
-    // caller sleeps: two context switches apiece, 6 of pcow's 37 CPU-seconds in the kernel.
-    // On a worker they are joins. (In a pool already, this runs in place.)
+    // A search runs 10⁵ or more short parallel loops (the fit's most of all: on pcow, ~235 per
+    // cluster and trial). Started from a thread outside rayon's pool, each one is handed to a
+    // worker while the caller sleeps: two context switches apiece, 6 of pcow's 37 CPU-seconds
+    // in the kernel. On a worker they are joins. (In a pool already, this runs in place.)
     rayon::scope(|_| search_on_worker(anim, options))
 }
 
