@@ -40,6 +40,13 @@ const GROUP: usize = 4;
 /// encoder takes at most u32::MAX / 12 triangles.
 const AT_B: u32 = 1 << 31;
 
+/// An entry of [`Operator`]'s `incident`: the edge's index, and whether the vertex is the
+/// edge's second end.
+#[inline]
+fn incident_edge(i: u32) -> (usize, bool) {
+    ((i & !AT_B) as usize, i & AT_B != 0)
+}
+
 /// A cluster's n trajectories where the animation holds them: its vertices picked out of
 /// frame-major positions (frame, vertex, coordinate) by index, not copied. A cluster's copy
 /// was a buffer of its trajectories' size at pcow's rate-control peak (2.4 MB).
@@ -284,19 +291,6 @@ impl<'a> Operator<'a> {
     /// M_vt = Σ over v's edges of d dᵀ / l³, and ê_tj vector j's 3 samples at frame t.
     fn edge_diagonal(&self) -> Vec<f64> {
         let (n, nb) = (self.n, self.nb);
-        // Each vertex's edges in edge order: the other end, as the animation's vertex index,
-        // and the edge's index.
-        let vertices = self.frames.vertices;
-        let others: Vec<(u32, u32)> = self
-            .incident
-            .iter()
-            .map(|&i| {
-                let e = i & !AT_B;
-                let (a, b) = self.edges[e as usize];
-                (vertices[if i & AT_B == 0 { b } else { a } as usize], e)
-            })
-            .collect();
-        let starts = &self.starts;
         let edges = self.edges.len();
         let mut diagonal = vec![0f64; n * nb];
         diagonal.par_chunks_mut(nb).enumerate().for_each(|(v, out)| {
@@ -307,11 +301,14 @@ impl<'a> Operator<'a> {
                 let factors = &self.inverse_cubes[t * edges..(t + 1) * edges];
                 let p = &frame[at..at + 3];
                 let mut m = [0f32; 6];
-                for &(o, e) in &others[starts[v]..starts[v + 1]] {
-                    let q = &frame[3 * o as usize..3 * o as usize + 3];
+                for &i in &self.incident[self.starts[v]..self.starts[v + 1]] {
+                    let (e, at_b) = incident_edge(i);
+                    let (pa, pb) = self.ends[e];
+                    let o = if at_b { pa } else { pb }; // the other end
+                    let q = &frame[o..o + 3];
                     let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
                     // The table's 1 / l³, of ±d: the same bits (a negation is exact).
-                    let f = factors[e as usize];
+                    let f = factors[e];
                     if f.is_nan() {
                         continue;
                     }
@@ -359,8 +356,7 @@ impl<'a> Operator<'a> {
             let d0 = 3 * first;
             sums.par_chunks_mut(BLOCK * nb).enumerate().for_each(|(block, sums)| {
                 let v0 = block * BLOCK;
-                let mut groups = sums.chunks_mut(GROUP * nb);
-                for (g, c) in (0..).zip(&mut groups) {
+                for (g, c) in sums.chunks_mut(GROUP * nb).enumerate() {
                     let v = v0 + g * GROUP;
                     if c.len() == GROUP * nb {
                         self.add_group::<GROUP>(c, z, v, count, d0);
@@ -457,12 +453,13 @@ impl<'a> Operator<'a> {
                 }
                 for (v, zv) in zf.chunks_exact_mut(3).enumerate() {
                     let mut sum = [0f32; 3];
-                    for &e in &self.incident[self.starts[v]..self.starts[v + 1]] {
-                        let term = &terms[(e & !AT_B) as usize];
-                        if e & AT_B == 0 {
-                            sum = [sum[0] + term[0], sum[1] + term[1], sum[2] + term[2]];
-                        } else {
+                    for &i in &self.incident[self.starts[v]..self.starts[v + 1]] {
+                        let (e, at_b) = incident_edge(i);
+                        let term = &terms[e];
+                        if at_b {
                             sum = [sum[0] - term[0], sum[1] - term[1], sum[2] - term[2]];
+                        } else {
+                            sum = [sum[0] + term[0], sum[1] + term[1], sum[2] + term[2]];
                         }
                     }
                     zv.copy_from_slice(&sum);
